@@ -94,7 +94,8 @@ EC_ROLL_ZETA = 14  #: [-] roll damping ratio
 EC_PITCH_OMEGA = 15  #: [rad/s] undamped pitch natural frequency √(K_θ / I_θ)
 EC_PITCH_ZETA = 16  #: [-] pitch damping ratio
 EC_FORCE_CUTOFF = 17  #: [Hz] low-pass of the bound force's wheel speed and torques, 0: off
-N_EC = 18
+EC_MU_FLOOR_MARGIN = 18  #: [-] sideslip μ ≥ this × the μ the measured forces need, 0: no floor
+N_EC = 19
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -400,6 +401,8 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     ec[EC_PITCH_ZETA] = cfg.sideslip.pitch_damping_ratio
     ec[EC_WHEEL_CUTOFF] = cfg.friction.wheel_speed_cutoff_hz
     ec[EC_FORCE_CUTOFF] = cfg.friction.bound_force_cutoff_hz
+    # The floor is the peaked tyre's (``models.mu_floor``); the paper model stays eq. (3) as published.
+    ec[EC_MU_FLOOR_MARGIN] = cfg.sideslip.mu_floor_margin if cfg.sideslip.model == "peaked" else 0.0
     return ec
 
 

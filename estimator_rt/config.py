@@ -319,6 +319,10 @@ class SideslipConfig:
     #: tyre's yaw moment near the limit is wrong by more than the paper tuning lets r follow.
     peaked_noise_r_rad_s: float = field(default=0.007, metadata=_range(0.0, None))
     peaked_weight_a_y: float = field(default=8.0, metadata=_range(0.0, None))
+    #: With ``model: peaked``, the μ of each axle is at least this margin times the least μ with
+    #: which the filter's tyre carries the axle forces the measured a_y* and F_x demand
+    #: (``models.mu_floor``); 0 disables the floor. An invalid a_y gives no floor.
+    mu_floor_margin: float = field(default=1.03, metadata=_range(0.0, 3.0))
     #: Which sideslip estimator runs: this particle filter, or one of the literature's
     #: (issue 7; ``sideslip_estimators.ESTIMATORS``), tuned by ``baselines``.
     estimator: Literal["particle_filter", "kinematic_kf", "ekf_linear", "ekf_pacejka", "ukf", "washout",

@@ -23,15 +23,20 @@ from .config import Config
 from .filters import friction_pf as fpf
 from .filters import sideslip_pf as spf
 from .filters.friction_pf import FrictionPF
-from .models.params import vehicle_params
+from .models.mu_floor import _axle_mu_floor
+from .models.params import A1, A2, MASS, WHEELBASE, vehicle_params
 from .outputs import Out, new_outputs
 from .sideslip_estimators import _baseline_inputs, make_sideslip
 from .slots import N_SLOTS, InputState
 
 
 @njit(cache=True)
-def _axle_mu(ec, fr_est, ss_q, out):
-    """μ per axle: mean μ̂ of the axle's confident wheels, else the fixed μ."""
+def _axle_mu(ec, p, fr_est, ss_q, out):
+    """μ per axle: mean μ̂ of the axle's confident wheels, else the fixed μ; at least the margin
+    times the least μ that carries the measured forces (``models.mu_floor``), while a_y is valid."""
+    margin = ec[cond.EC_MU_FLOOR_MARGIN]
+    floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
+    m_ay_l = p[MASS] * ss_q[spf.Q_AY] / p[WHEELBASE]
     for axle in range(2):
         mu = ec[cond.EC_MU_FIXED]
         if ec[cond.EC_MU_FROM_FRICTION] > 0.5:
@@ -43,6 +48,17 @@ def _axle_mu(ec, fr_est, ss_q, out):
                     n += 1
             if n > 0:
                 mu = total / n
+        if floor_on:
+            # Steady-state split of m a_y* over the axles, then into the wheel plane (module
+            # docstring of ``models.mu_floor``).
+            delta = ss_q[spf.Q_DELTA1 + axle]
+            fx = ss_q[spf.Q_FX1 + axle]
+            fy_body = m_ay_l * (p[A2] if axle == 0 else p[A1])
+            fy = (fy_body - fx * math.sin(delta)) / math.cos(delta)
+            floor = margin * _axle_mu_floor(fy, fx, ss_q[spf.Q_FZ_FL + 2 * axle],
+                                            ss_q[spf.Q_FZ_FL + 2 * axle + 1], p)
+            if floor > mu:
+                mu = floor
         if axle == 0:
             ss_q[spf.Q_MU1] = mu
             out[Out.MU_FRONT_USED] = mu
@@ -139,7 +155,7 @@ class Estimator:
                         self._st, self._valid, ss.q, ss.est, fr.meas, self.out)
         fpf._friction_step(fr.mu, fr.w, fr.tmp, fr.idx, fr.log_l, fr.rng, self.params, fr.c,
                            fr.meas, self._st[cond.S_DT], fr.est)
-        _axle_mu(self._ec, fr.est, ss.q, self.out)
+        _axle_mu(self._ec, self.params, fr.est, ss.q, self.out)
         if self._aux is not None:
             _baseline_inputs(self._st, self.params, self._w_cg, self._aux)
         ss.step_q()

@@ -123,6 +123,35 @@ def axle_grip(fz_l, fz_r, fx, mu, p):
     return d * math.sqrt(max(1.0 - (fx / fx_max) ** 2, 0.0))
 
 
+def axle_mu_floor(fy, fx, fz_l, fz_r, p):
+    """Least μ with axle_grip(μ) ≥ |F_y|: μ² D1² − D1² F_x²/F_z² = F_y², D1 the μ = 1 peak sum."""
+    if not (math.isfinite(fy) and math.isfinite(fx)):
+        return 0.0
+    d1 = sum(max((p[P.PL_A1] * fz + p[P.PL_A2]) / p[P.PL_MU_N] * fz, 0.0) if fz > 0 else 0.0
+             for fz in (fz_l, fz_r))
+    fz = fz_l + fz_r
+    if not (d1 > 0 and fz > 0):
+        return 0.0
+    return math.sqrt(fy**2 / d1**2 + (fx / fz) ** 2)
+
+
+def sideslip_mu_used(mu_source, margin, q, p):
+    """(μ front, μ rear) of ``estimator._axle_mu``: the source's μ, at least margin × the floor of
+    the steady-state axle forces m a_y* a2/l, m a_y* a1/l in the wheel plane; no floor if a_y is invalid."""
+    from estimator_rt.filters import sideslip_pf as S
+
+    out = []
+    for axle, (share, d, fx) in enumerate(((p[P.A2], q[S.Q_DELTA1], q[S.Q_FX1]),
+                                            (p[P.A1], q[S.Q_DELTA2], q[S.Q_FX2]))):
+        mu = mu_source[axle]
+        if margin > 0 and q[S.Q_AY_OK] > 0.5:
+            fy = (p[P.MASS] * q[S.Q_AY] * share / p[P.WHEELBASE] - fx * math.sin(d)) / math.cos(d)
+            fz = q[S.Q_FZ_FL + 2 * axle:S.Q_FZ_FL + 2 * axle + 2]
+            mu = max(mu, margin * axle_mu_floor(fy, fx, fz[0], fz[1], p))
+        out.append(mu)
+    return tuple(out)
+
+
 def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
     """``single_track_peaked`` as the sideslip filter computes it: the atan arguments (v ± a r)/u
     rounded to float32, slip angles and shape factors in float32 (``mf_shape_f32``), the rest float64."""

@@ -5,6 +5,7 @@ import math
 import tracemalloc
 from pathlib import Path
 
+import naive
 import numba
 import numpy as np
 import pytest
@@ -355,3 +356,40 @@ def test_missed_ticks_neither_claim_friction_nor_move_beta(tmp_path):
         assert np.sqrt(np.mean(err ** 2)) < 0.1 and np.abs(err).max() < 0.5, (seed, err.std(), err.max())
         states = np.array([live[k][Out.MU_STATE_FL:Out.MU_STATE_RR + 1] for k in live])
         assert not (states == 2).any(), f"seed {seed}: a friction claim on the dry road"
+
+
+def _floor_cfg(**changes):
+    """The peaked default with a fixed μ far below what the steady cornering of ``_fill`` needs."""
+    return dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(
+        _DEFAULT.sideslip, mu_source="fixed", fixed_mu=0.1, **changes))
+
+
+def test_mu_floor_lifts_a_too_low_mu_to_what_the_measured_forces_need():
+    cfg = _floor_cfg()
+    est = Estimator(cfg, TIMEOUTS, ALL)
+    out = _run(est, n=600)
+    want = naive.sideslip_mu_used((0.1, 0.1), cfg.sideslip.mu_floor_margin, est.sideslip.q, PV)
+    assert want[0] > 0.2 and want[1] > 0.2  # the case exercises the floor
+    assert out[-1, Out.MU_FRONT_USED] == pytest.approx(want[0], rel=1e-12)
+    assert out[-1, Out.MU_REAR_USED] == pytest.approx(want[1], rel=1e-12)
+    assert est.sideslip.q[spf.Q_MU1] == out[-1, Out.MU_FRONT_USED]
+    assert est.sideslip.q[spf.Q_MU2] == out[-1, Out.MU_REAR_USED]
+
+
+def test_invalid_a_y_gives_no_floor():
+    est = Estimator(_floor_cfg(), TIMEOUTS, ALL)
+
+    def bad_ay(state, t, k):
+        if k >= 400:
+            state.value[Slot.ACCEL_Y] = math.nan
+
+    out = _run(est, n=600, mutate=bad_ay)
+    assert out[399, Out.MU_FRONT_USED] > 0.2
+    assert np.all(out[400:, Out.MU_FRONT_USED] == 0.1) and np.all(out[400:, Out.MU_REAR_USED] == 0.1)
+
+
+@pytest.mark.parametrize("changes", [{"mu_floor_margin": 0.0}, {"model": "paper"}])
+def test_no_floor_when_off_or_for_the_paper_model(changes):
+    est = Estimator(_floor_cfg(**changes), TIMEOUTS, ALL)
+    out = _run(est, n=600)
+    assert np.all(out[:, Out.MU_FRONT_USED] == 0.1) and np.all(out[:, Out.MU_REAR_USED] == 0.1)

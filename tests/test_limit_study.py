@@ -9,17 +9,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimator_rt.accuracy import simulate_suite
+from estimator_rt.accuracy import run_case, simulate_suite
 from estimator_rt.config import load_config
-from estimator_rt.limit_study import LIMIT_MANOEUVRES, MODELS, accuracy_table, binned_table, step_times
+from estimator_rt.limit_study import (
+    LIMIT_MANOEUVRES,
+    MODELS,
+    accuracy_table,
+    binned_table,
+    perturbations,
+    step_times,
+)
+from estimator_rt.report import sideslip_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config(ROOT / "config" / "default.yaml")
 
 
 @pytest.fixture(scope="module")
-def table(tmp_path_factory):
-    cases = simulate_suite(LIMIT_MANOEUVRES, CFG, tmp_path_factory.mktemp("limit"), 0)
+def cases(tmp_path_factory):
+    return simulate_suite(LIMIT_MANOEUVRES, CFG, tmp_path_factory.mktemp("limit"), 0)
+
+
+@pytest.fixture(scope="module")
+def table(cases):
     return accuracy_table(CFG, cases, counts=(10,), progress=lambda s: None)
 
 
@@ -35,6 +47,16 @@ def test_default_beta_rmse_near_the_limit(table):
         assert r["beta_valid_fraction"] > 0.95, name
         assert r["beta_rmse_deg"] <= 0.30, name  # issue #8: every manoeuvre
     assert np.mean([r["beta_rmse_deg"] for r in peaked.values()]) <= 0.15  # issue #8: the mean
+
+
+def test_mu_floor_keeps_a_too_low_mu_from_running_away_while_braking_in_a_turn(cases):
+    """The robustness row μ −0.2 (fixed μ 0.8 on μ = 1) of cornering_braking: 3.51° without the
+    μ floor, 1.16° (seed 0) / 1.14° (seed 1) with it (README, "Sideslip near the handling limit")."""
+    log, truth, _ = cases["cornering_braking"]
+    a, _ = run_case(log, truth, perturbations(CFG)["μ −0.2"])
+    assert sideslip_metrics(a)["beta_rmse_deg"] <= 1.5
+    # The floor is what lifted the μ: above the fixed 0.8 where the car demands more.
+    assert np.max(a.est["mu_rear_used"]) > 0.9 and np.min(a.est["mu_rear_used"]) == pytest.approx(0.8)
 
 
 def test_paper_model_stays_selectable_and_is_tabled(table):

@@ -1,0 +1,63 @@
+"""The least μ at which the sideslip filter's peaked axle tyre carries the measured forces.
+
+A μ below what the tyres are demonstrably delivering cannot produce the lateral force the car
+measurably generates: the filter's tyre saturates below the measured a_y and β̂ runs away
+(README, "Sideslip near the handling limit"). The measured accelerations bound μ from below.
+
+Axle lateral forces from the measured a_y* (steady-state yaw moment balance about the CG,
+sideslip-particle-filter-4ws eq. 1 with ṙ = 0), in body axes,
+
+    F_y1,body = m a_y* a2 / l,   F_y2,body = m a_y* a1 / l,
+
+and in the wheel plane of a steered axle F_yi = (F_yi,body − F_xi sin δ_i) / cos δ_i (the filter's
+f writes the body force as F_x sin δ + F_y cos δ). The filter's peaked axle tyre
+(``tyre_peaked._axle_grip``) delivers at most μ D1 √(1 − (F_x / (μ F_z))²) with D1 the sum of the
+axle's two wheel peaks at μ = 1 (thesis eq. 48, D ∝ μ) and F_z the axle load. Carrying F_y with F_x
+needs μ² D1² − D1² F_x² / F_z² ≥ F_y², i.e.
+
+    μ ≥ √(F_y² + D1² F_x² / F_z²) / D1,
+
+which is also ≥ |F_x| / F_z, so the ellipse factor is real at that μ.
+"""
+
+import math
+
+from numba import njit
+
+from .tyre_peaked import _wheel_peak
+
+
+@njit(cache=True, error_model="numpy")
+def _axle_mu_floor(fy, fx, fz_left, fz_right, p):
+    """Least μ [-] with which the peaked axle carries ``fy`` and ``fx`` [N] on the wheel loads [N].
+
+    0 (no floor) when the axle has no load or a force is not finite.
+    """
+    d1 = _wheel_peak(fz_left, 1.0, p) + _wheel_peak(fz_right, 1.0, p)
+    fz = fz_left + fz_right
+    if not (d1 > 0.0 and fz > 0.0 and math.isfinite(fy) and math.isfinite(fx)):
+        return 0.0
+    lon = d1 * fx / fz
+    return math.sqrt(fy * fy + lon * lon) / d1
+
+
+def axle_mu_floor(fy_n: float, fx_n: float, fz_left_n: float, fz_right_n: float, params) -> float:
+    """Least μ of the peaked axle tyre that carries F_y together with F_x (module docstring).
+
+    Parameters
+    ----------
+    fy_n : float
+        Axle lateral force in the wheel plane [N] (sign irrelevant).
+    fx_n : float
+        Axle longitudinal force [N].
+    fz_left_n, fz_right_n : float
+        Wheel loads [N], eq. (49), sideslip-kalman-thesis §7.2.
+    params : ndarray, shape (N_PARAMS,)
+        From ``params.vehicle_params``.
+
+    Returns
+    -------
+    float
+        μ floor [-]; 0 for an unloaded axle or a non-finite force.
+    """
+    return _axle_mu_floor(float(fy_n), float(fx_n), float(fz_left_n), float(fz_right_n), params)
