@@ -34,6 +34,7 @@ from .report import (
     step_detections,
 )
 from .sim import simulate
+from .sim.options import ChassisOptions
 
 SIDESLIP_MANOEUVRES = ("sine_steer", "sine_sweep", "steady_cornering", "cornering_braking")
 FRICTION_MANOEUVRES = (
@@ -68,11 +69,12 @@ def run_case(log: Path, truth: dict[str, np.ndarray], cfg: Config):
     return align(_estimates(result), truth), us_per_tick
 
 
-def simulate_suite(names, cfg: Config, out_dir: Path, seed: int):
-    """Simulate each manoeuvre once (noise on); returns name → (log path, truth columns, duration)."""
+def simulate_suite(names, cfg: Config, out_dir: Path, seed: int, chassis: ChassisOptions | None = None):
+    """Simulate each manoeuvre once (noise on) on ``chassis`` (None: the simulator's defaults);
+    returns name → (log path, truth columns, duration)."""
     cases = {}
     for name in names:
-        sim = simulate(name, cfg.vehicle, out_dir, seed=seed, noise=True)
+        sim = simulate(name, cfg.vehicle, out_dir, seed=seed, noise=True, chassis=chassis)
         truth = read_csv(sim.truth_path)
         cases[name] = (sim.log_path, truth, float(truth["t_s"][-1] - truth["t_s"][0]))
     return cases
@@ -116,13 +118,15 @@ def _with_strategy(cfg: Config, strategy: str) -> Config:
     return dataclasses.replace(cfg, friction=dataclasses.replace(cfg.friction, strategy=strategy))
 
 
-def friction_table(cfg: Config, cases, progress=print) -> tuple[str, list]:
-    """The friction table, then the step-detection table; records of both for the JSON."""
+def friction_table(cfg: Config, cases, progress=print, strategies=STRATEGIES,
+                   chassis: ChassisOptions | None = None) -> tuple[str, list]:
+    """The friction table, then the step-detection table (its drives simulated on ``chassis``);
+    records of both for the JSON."""
     rows, records = [], []
     names = FRICTION_MANOEUVRES + tuple(n for n in FRICTION_CORNERING if n in cases)
     for name in names:
         log, truth, _ = cases[name]
-        for strategy in STRATEGIES:
+        for strategy in strategies:
             a, _us = run_case(log, truth, _with_strategy(cfg, strategy))
             per_wheel = friction_metrics(a)
             agg = {k: _over_wheels(np.mean, per_wheel, k) for k in per_wheel["fl"]}
@@ -145,7 +149,7 @@ def friction_table(cfg: Config, cases, progress=print) -> tuple[str, list]:
               "claimed (availability)", "claimed samples", f"claimed off > {WRONG_BY}",
               f"claimed on μ ≥ {HIGH_MU}", f"claimed on μ < {HIGH_MU}", "lower bound only",
               "mean lower bound", "bound > true μ (worst wheel)"]
-    steps_md, step_records = step_table(cfg, cases, progress)
+    steps_md, step_records = step_table(cfg, cases, progress, strategies, chassis)
     records.append({"step_detection": step_records})
     return markdown_table(header, rows) + "\n\n" + steps_md, records
 
@@ -154,16 +158,18 @@ def _seconds(x: float) -> str:
     return "∞" if x == float("inf") else fmt(x)
 
 
-def step_table(cfg: Config, cases, progress=print) -> tuple[str, list]:
+def step_table(cfg: Config, cases, progress=print, strategies=STRATEGIES,
+               chassis: ChassisOptions | None = None) -> tuple[str, list]:
     """μ step detection per manoeuvre and strategy over STEP_SEEDS runs (``report.step_detections``)."""
     rows, records = [], []
     for name in STEP_MANOEUVRES:
         log0, _, _ = cases[name]
         runs = []
         for seed in STEP_SEEDS:
-            sim = simulate(name, cfg.vehicle, log0.parent / f"steps_seed{seed}", seed=seed, noise=True)
+            sim = simulate(name, cfg.vehicle, log0.parent / f"steps_seed{seed}", seed=seed, noise=True,
+                           chassis=chassis)
             runs.append((sim.log_path, read_csv(sim.truth_path)))
-        for strategy in STRATEGIES:
+        for strategy in strategies:
             found = []
             for log, truth in runs:
                 a, _us = run_case(log, truth, _with_strategy(cfg, strategy))

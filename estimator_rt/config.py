@@ -44,6 +44,11 @@ class PacejkaLateral:
     a1: float = field(default=-0.0000197392, metadata=_range(-1e-3, 1e-3))  #: [1/N]
     a2: float = field(default=1.09568, metadata=_positive())  #: [-] peak friction at zero load
     E: float = field(default=0.0, metadata=_range(-10.0, 1.0))
+    #: [-] The fitted tyre's μ scaling: on a road of friction μ the curve is μ·F_y0(α/μ^p)
+    #: (``models.tyre_peaked``), peak slip ∝ μ^p, cornering stiffness ∝ μ^(1−p). 0 (default):
+    #: D ∝ μ at fixed B, as the simulator's default tyre (``sim.options``). 0.53: Burckhardt's
+    #: dry/wet/snow/ice μ-slip curves (``sim.tyre``), the tyre sensitivity of ``bench accuracy``.
+    mu_slip_exponent: float = field(default=0.0, metadata=_range(0.0, 1.0))
 
 
 @dataclass(frozen=True)

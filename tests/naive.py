@@ -47,14 +47,20 @@ def single_track(v, r, u, d1, d2, fx1, fx2, mu1, mu2, p, k1=1.0, k2=1.0):
     return a_y - u * r, (lat1 * a1 - lat2 * a2) / p[P.J_Z], a_y
 
 
+def shape_b(mu, p):
+    """B/μ^p: the slip angle axis scaled by μ^p (generalised similarity); B where μ is not > 0."""
+    return p[P.PL_B] / mu ** p[P.PL_MU_P] if mu > 0 else p[P.PL_B]
+
+
 def mf_lateral(alpha, fz, mu, p):
-    """Eq. (48), sideslip-kalman-thesis, scaled to a peak of μ·F_zN at the nominal load F_zN."""
+    """Eq. (48), sideslip-kalman-thesis, scaled to a peak of μ·F_zN at the nominal load F_zN, at
+    a slip angle scaled by μ^p."""
     if not (fz > 0 and mu > 0):
         return 0.0
     d = mu * (p[P.PL_A1] * fz + p[P.PL_A2]) / p[P.PL_MU_N] * fz
     if d <= 0:
         return 0.0
-    bx = p[P.PL_B] * alpha
+    bx = shape_b(mu, p) * alpha
     return d * math.sin(p[P.PL_C] * math.atan(bx - p[P.PL_E] * (bx - math.atan(bx))))
 
 
@@ -106,9 +112,10 @@ def sin_f32(x):
     return -res if neg else res
 
 
-def mf_shape_f32(alpha, p):
-    """sin(C atan(Bα − E(Bα − atan Bα))) of eq. (48) in float32, as the sideslip filter evaluates it."""
-    b, c, e = _f(p[P.PL_B]), _f(p[P.PL_C]), _f(p[P.PL_E])
+def mf_shape_f32(alpha, p, mu=1.0):
+    """sin(C atan(Bα − E(Bα − atan Bα))) of eq. (48) in float32, as the sideslip filter evaluates it,
+    with B/μ^p rounded to float32 from float64."""
+    b, c, e = _f(shape_b(mu, p)), _f(p[P.PL_C]), _f(p[P.PL_E])
     bx = b * _f(alpha)
     return sin_f32(c * atan_f32(bx - e * (bx - atan_f32(bx))))
 
@@ -159,8 +166,8 @@ def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
     inv_u = 1.0 / u
     alpha1 = _f(d1) - atan_f32(_f((v + a1 * r) * inv_u))
     alpha2 = _f(d2) - atan_f32(_f((v - a2 * r) * inv_u))
-    fy1 = axle_grip(fz[0], fz[1], fx1, mu1, p) * float(mf_shape_f32(alpha1, p))
-    fy2 = axle_grip(fz[2], fz[3], fx2, mu2, p) * float(mf_shape_f32(alpha2, p))
+    fy1 = axle_grip(fz[0], fz[1], fx1, mu1, p) * float(mf_shape_f32(alpha1, p, mu1))
+    fy2 = axle_grip(fz[2], fz[3], fx2, mu2, p) * float(mf_shape_f32(alpha2, p, mu2))
     lat1 = fx1 * math.sin(d1) + fy1 * math.cos(d1)
     lat2 = fx2 * math.sin(d2) + fy2 * math.cos(d2)
     a_y = (lat1 + lat2) / p[P.MASS]
@@ -254,6 +261,70 @@ def wheel_candidate(u_wheel, valid, driven, braking):
         s = sorted(vals)
         return sum(s[1:-1]) / (len(s) - 2)
     return sum(vals) / len(vals)
+
+
+# ------------------------------------------------------------------ simulator actuators
+
+
+class ActuatorTwin:
+    """ABS / TCS / drivetrain logic of sim/actuators.py, in plain python, both ABS modes.
+
+    "slip_window" is the textbook two-threshold logic spelled out branch by branch; "wheel_decel"
+    releases when the rim decelerates faster than the car by ``abs_wheel_decel_m_s2`` (or below
+    the backstop slip) and re-applies at ``abs_reapply_slip_fraction`` of the slip at release.
+    """
+
+    def __init__(self, ch, wheel_radius_m):
+        self.ch, self.rw, self.drive, self.tcs = ch, wheel_radius_m, 0.0, 1.0
+        self.mode, self.tb, self.omega, self.kref = [0] * 4, [0.0] * 4, [0.0] * 4, [0.0] * 4
+
+    def _abs_mode(self, i, mode, kappa, omega, ax_lagged, dt):
+        ch = self.ch
+        if ch.abs_mode == "slip_window":
+            if mode == 0 and kappa < ch.abs_slip_release:
+                return 1
+            if mode == 1 and kappa > ch.abs_slip_reapply:
+                return 2
+            if mode == 2 and kappa < ch.abs_slip_release:
+                return 1
+            return mode
+        excess = ax_lagged - (omega - self.omega[i]) * self.rw / dt
+        if mode != 1 and (excess > ch.abs_wheel_decel_m_s2 or kappa < ch.abs_slip_release):
+            self.kref[i] = kappa
+            return 1
+        if mode == 1 and kappa > ch.abs_reapply_slip_fraction * self.kref[i]:
+            return 2
+        return mode
+
+    def step(self, drive_cmd, brake_cmd, vx, kappa, omega, ax_lagged, dt):
+        ch = self.ch
+        self.drive += dt / ch.drive_lag_s * (drive_cmd - self.drive)
+        front = {"fwd": 1.0, "rwd": 0.0, "awd": 0.5}[ch.drivetrain]
+        shares = [front, front, 1 - front, 1 - front]
+        driven = max([kappa[i] for i in range(4) if shares[i] > 0], default=-1.0)
+        if driven > ch.tcs_slip_cut:
+            self.tcs = max(self.tcs - ch.tcs_cut_rate_1_s * dt, 0.0)
+        elif driven < ch.tcs_slip_restore:
+            self.tcs = min(self.tcs + ch.tcs_restore_rate_1_s * dt, 1.0)
+        td = [0.5 * s * self.drive * self.tcs for s in shares]
+        for i in range(4):
+            share = ch.brake_front_share if i < 2 else 1 - ch.brake_front_share
+            demand = 0.5 * share * brake_cmd
+            mode, tb = self.mode[i], self.tb[i]
+            if vx <= ch.abs_min_speed_m_s or demand <= 0:
+                mode = 0
+            else:
+                mode = self._abs_mode(i, mode, kappa[i], omega[i], ax_lagged, dt)
+            self.omega[i] = omega[i]
+            if mode == 1:
+                tb = max(tb - ch.abs_release_rate_n_m_s * dt, 0.0)
+            elif mode == 2:
+                tb = min(tb + ch.abs_apply_rate_n_m_s * dt, demand)
+                mode = 0 if tb >= demand else 2
+            else:
+                tb = float(np.clip(demand, tb - ch.brake_rate_n_m_s * dt, tb + ch.brake_rate_n_m_s * dt))
+            self.mode[i], self.tb[i] = mode, tb
+        return td, list(self.tb)
 
 
 # ------------------------------------------------------------------ random numbers and resampling

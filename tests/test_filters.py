@@ -130,13 +130,16 @@ def test_peaked_shape_loop_gives_the_twins_float32_values_bit_for_bit(e):
     # E = 0 takes the loop without the inner atan: still the general formula's values.
     pe = PV.copy()
     pe[P.PL_E] = e
+    pe[P.PL_MU_P] = 0.53  # the tyre sensitivity's μ scaling, so the two axles' B differ
     args = np.random.default_rng(2).normal(0.0, 0.2, (2, 500)).astype(np.float32)
     args[:, :4] = np.array([0.0, -0.0, 0.03, 2.0], dtype=np.float32)  # α = 0 from δ1 = atan(0.03)
     s32 = args.copy()
     f = np.float32
-    spf._axle_shapes_f32(s32, f(0.03), f(-0.01), f(pe[P.PL_B]), f(pe[P.PL_C]), f(e))
-    for axle, d in ((0, 0.03), (1, -0.01)):
-        twin = [naive.mf_shape_f32(f(d) - naive.atan_f32(a), pe) for a in args[axle]]
+    # Each axle its own B/μ^p (front on μ = 0.4, rear on 1.0), computed in float64 and rounded once.
+    b1, b2 = pe[P.PL_B] / 0.4 ** pe[P.PL_MU_P], pe[P.PL_B]
+    spf._axle_shapes_f32(s32, f(0.03), f(-0.01), f(b1), f(b2), f(pe[P.PL_C]), f(e))
+    for axle, d, mu in ((0, 0.03, 0.4), (1, -0.01, 1.0)):
+        twin = [naive.mf_shape_f32(f(d) - naive.atan_f32(a), pe, mu) for a in args[axle]]
         assert np.array_equal(s32[axle], np.array(twin, dtype=np.float32))
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
 import can
 import cantools
+import naive
 import numpy as np
 import pytest
 
@@ -21,12 +23,21 @@ from estimator_rt.sim.options import ChassisOptions
 from estimator_rt.sim.road import Road, _mu_at, mu_at
 from estimator_rt.sim.sensors import SensorSpec, _reference_speed, measure
 from estimator_rt.sim.simulate import DEFAULT_DBC, DT_S, _ou
-from estimator_rt.sim.tyre import N_TYRE, _combined, combined_forces, peak_slip, tyre_params
+from estimator_rt.sim.tyre import (
+    BURCKHARDT_MU_SLIP_EXPONENT,
+    N_TYRE,
+    T_P,
+    _combined,
+    combined_forces,
+    peak_slip,
+    tyre_params,
+)
 from estimator_rt.sim.vehicle import (
     N_AUX,
     N_INPUT,
     N_STATE,
     N_WHEEL_OUT,
+    P_TYRE,
     U_DR,
     U_DSW,
     U_FDY,
@@ -55,7 +66,8 @@ from estimator_rt.sim.vehicle import (
 VEH = VehicleConfig()
 CH = ChassisOptions()
 P = vehicle_params(VEH, CH)
-TP = tyre_params(VEH.pacejka_lateral, VEH.pacejka_longitudinal, VEH.mass_kg * G / 4.0)
+TP = tyre_params(VEH.pacejka_lateral, VEH.pacejka_longitudinal, VEH.mass_kg * G / 4.0,
+                 CH.tyre_mu_slip_exponent)
 #: The thesis fit's peak friction at the nominal tyre load m·g/4: the fit is μ = 1 there.
 MU_N = VEH.pacejka_lateral.a1 * VEH.mass_kg * G / 4.0 + VEH.pacejka_lateral.a2
 DB = cantools.database.load_file(str(DEFAULT_DBC))
@@ -98,11 +110,12 @@ def _magic(x, B, C, D, E):
 
 
 def _combined_twin(kappa, alpha, fz, mu):
-    """Normalised combined slip (Pacejka 2012 §4.3.2), vectorised, from the config coefficients."""
+    """Normalised combined slip (Pacejka 2012 §4.3.2) with the slip axes scaled by μ^p, vectorised."""
     lat, lon = VEH.pacejka_lateral, VEH.pacejka_longitudinal
     k_pk = peak_slip(lon.B, lon.C, lon.E)
     a_pk = peak_slip(lat.B, lat.C, lat.E)
-    sx, sy = kappa / k_pk, alpha / a_pk
+    scale = mu ** CH.tyre_mu_slip_exponent
+    sx, sy = kappa / (scale * k_pk), alpha / (scale * a_pk)
     s = np.hypot(sx, sy)
     dx = mu * fz
     dy = np.maximum(mu / MU_N * (lat.a1 * fz + lat.a2) * fz, 0.0)
@@ -133,17 +146,57 @@ def test_combined_tyre_matches_numpy_twin_and_pure_slip():
         _combined(kappa[j], alpha[j], fz[j], mu[j], TP, out)
         assert out[0] == pytest.approx(fx_t[j], rel=1e-12, abs=1e-9)
         assert out[1] == pytest.approx(fy_t[j], rel=1e-12, abs=1e-9)
-    # Pure lateral slip is the thesis' eq. (48) with D = (a1 Fz + a2) Fz, unscaled at μ = MU_N.
-    lat = VEH.pacejka_lateral
-    _combined(0.0, 0.05, 5000.0, MU_N, TP, out)
-    peak = (lat.a1 * 5000 + lat.a2) * 5000
+    # Pure slip at μ = 1 is the reference curve: the thesis' eq. (48), D normalised to a peak of
+    # F_z at F_z,N, and the longitudinal fit with D = F_z.
+    lat, lon = VEH.pacejka_lateral, VEH.pacejka_longitudinal
+    _combined(0.0, 0.05, 5000.0, 1.0, TP, out)
+    peak = (lat.a1 * 5000 + lat.a2) / MU_N * 5000
     assert out[1] == pytest.approx(_magic(0.05, lat.B, lat.C, peak, lat.E), rel=1e-12)
     assert out[0] == 0.0
+    _combined(-0.08, 0.0, 5000.0, 1.0, TP, out)
+    assert out[0] == pytest.approx(_magic(-0.08, lon.B, lon.C, 5000.0, lon.E), rel=1e-12)
     # Combined forces stay inside the friction ellipse with semi-axes D_x, D_y.
     d_x, d_y = mu * fz, mu / MU_N * (lat.a1 * fz + lat.a2) * fz
     inside = fz > 1.0
     assert np.all((fx_t[inside] / d_x[inside]) ** 2 + (fy_t[inside] / d_y[inside]) ** 2 <= 1.0 + 1e-9)
     assert N_TYRE == TP.size
+
+
+@pytest.mark.parametrize("p", [0.0, BURCKHARDT_MU_SLIP_EXPONENT, 1.0])
+def test_road_friction_scales_stiffness_peak_and_peak_slip_as_powers_of_mu(p):
+    # F(s; μ) = μ·F_ref(s/μ^p): stiffness ∝ μ^(1−p), peak force ∝ μ, peak slip ∝ μ^p, at every load,
+    # both directions. p = 0 is the former simulator (D alone scaled), p = 1 pure similarity.
+    tp = tyre_params(VEH.pacejka_lateral, VEH.pacejka_longitudinal, VEH.mass_kg * G / 4.0, p)
+    lat, lon = VEH.pacejka_lateral, VEH.pacejka_longitudinal
+    k_pk, a_pk = peak_slip(lon.B, lon.C, lon.E), peak_slip(lat.B, lat.C, lat.E)
+    out = np.zeros(2)
+    h = 1e-7
+    for fz in (2500.0, 5616.0, 8000.0):
+        d_y_ref = (lat.a1 * fz + lat.a2) / MU_N * fz
+        for mu in (0.2, 0.3, 0.6, 1.0, 1.2):
+            scale = mu ** p
+            _combined(h, 0.0, fz, mu, tp, out)
+            assert out[0] / h == pytest.approx(mu ** (1.0 - p) * lon.B * lon.C * fz, rel=1e-5)
+            _combined(0.0, h, fz, mu, tp, out)
+            assert out[1] / h == pytest.approx(mu ** (1.0 - p) * lat.B * lat.C * d_y_ref, rel=1e-5)
+            for sign in (1.0, -1.0):
+                kappa = sign * np.linspace(0.0, 3.0 * k_pk * scale, 30001)
+                fx = np.array([_combined(k, 0.0, fz, mu, tp, out) or out[0] for k in kappa])
+                j = np.argmax(np.abs(fx))
+                assert abs(fx[j]) == pytest.approx(mu * fz, rel=1e-9)
+                assert kappa[j] == pytest.approx(sign * scale * k_pk, rel=1e-3)
+                alpha = sign * np.linspace(0.0, 3.0 * a_pk * scale, 30001)
+                fy = np.array([_combined(0.0, a, fz, mu, tp, out) or out[1] for a in alpha])
+                j = np.argmax(np.abs(fy))
+                assert abs(fy[j]) == pytest.approx(mu * d_y_ref, rel=1e-9)
+                assert alpha[j] == pytest.approx(sign * scale * a_pk, rel=1e-3)
+    # At μ = 1 the curve is the reference whatever p.
+    ref = tyre_params(VEH.pacejka_lateral, VEH.pacejka_longitudinal, VEH.mass_kg * G / 4.0, 0.0)
+    out_ref = np.zeros(2)
+    for kappa, alpha in ((-0.3, 0.0), (0.05, 0.0), (0.0, 0.12), (-0.1, -0.06)):
+        _combined(kappa, alpha, 5616.0, 1.0, tp, out)
+        _combined(kappa, alpha, 5616.0, 1.0, ref, out_ref)
+        np.testing.assert_array_equal(out, out_ref)
 
 
 # --------------------------------------------------------------------------- twins: vehicle
@@ -325,51 +378,13 @@ def test_ou_matches_twin_and_has_its_variance():
     assert np.std(out) == pytest.approx(1.0, rel=0.15)
 
 
-class _ActuatorTwin:
-    """ABS / TCS / drivetrain logic of sim/actuators.py, in plain python."""
-
-    def __init__(self, ch: ChassisOptions):
-        self.ch, self.drive, self.tcs, self.mode, self.tb = ch, 0.0, 1.0, [0] * 4, [0.0] * 4
-
-    def step(self, drive_cmd, brake_cmd, vx, kappa, dt):
-        ch = self.ch
-        self.drive += dt / ch.drive_lag_s * (drive_cmd - self.drive)
-        front = {"fwd": 1.0, "rwd": 0.0, "awd": 0.5}[ch.drivetrain]
-        shares = [front, front, 1 - front, 1 - front]
-        driven = max([kappa[i] for i in range(4) if shares[i] > 0], default=-1.0)
-        if driven > ch.tcs_slip_cut:
-            self.tcs = max(self.tcs - ch.tcs_cut_rate_1_s * dt, 0.0)
-        elif driven < ch.tcs_slip_restore:
-            self.tcs = min(self.tcs + ch.tcs_restore_rate_1_s * dt, 1.0)
-        td = [0.5 * s * self.drive * self.tcs for s in shares]
-        for i in range(4):
-            share = ch.brake_front_share if i < 2 else 1 - ch.brake_front_share
-            demand = 0.5 * share * brake_cmd
-            mode, tb = self.mode[i], self.tb[i]
-            if vx <= ch.abs_min_speed_m_s or demand <= 0:
-                mode = 0
-            elif mode == 0 and kappa[i] < ch.abs_slip_release:
-                mode = 1
-            elif mode == 1 and kappa[i] > ch.abs_slip_reapply:
-                mode = 2
-            elif mode == 2 and kappa[i] < ch.abs_slip_release:
-                mode = 1
-            if mode == 1:
-                tb = max(tb - ch.abs_release_rate_n_m_s * dt, 0.0)
-            elif mode == 2:
-                tb = min(tb + ch.abs_apply_rate_n_m_s * dt, demand)
-                mode = 0 if tb >= demand else 2
-            else:
-                tb = float(np.clip(demand, tb - ch.brake_rate_n_m_s * dt, tb + ch.brake_rate_n_m_s * dt))
-            self.mode[i], self.tb[i] = mode, tb
-        return td, list(self.tb)
-
-
-def test_actuators_match_python_twin():
+@pytest.mark.parametrize("abs_mode", ["slip_window", "wheel_decel"])
+def test_actuators_match_python_twin(abs_mode):
+    ch = ChassisOptions(abs_mode=abs_mode)
     rng = np.random.default_rng(6)
-    twin = _ActuatorTwin(CH)
+    twin = naive.ActuatorTwin(ch, VEH.wheel_radius_m)
     st = act.actuator_state()
-    ap = act.actuator_params(CH)
+    ap = act.actuator_params(ch)
     u = np.zeros(N_INPUT)
     cmd = np.zeros(drv.N_CMD)
     x = np.zeros(N_STATE)
@@ -380,8 +395,12 @@ def test_actuators_match_python_twin():
         cmd[drv.C_BRAKE] = rng.choice([0.0, rng.uniform(0, 8000)])
         x[X_VX] = rng.uniform(0, 20)
         wh[W_KAPPA] = rng.uniform(-0.3, 0.2, 4)
+        # Wheel speed steps of ±0.15 rad/s in 1 ms: ±50 m/s² at the rim, either side of the trigger.
+        x[X_W:X_W + 4] = np.maximum(x[X_W:X_W + 4] + rng.uniform(-0.15, 0.15, 4), 0.0)
+        x[X_AXF] = rng.uniform(-10.0, 2.0)
         act._actuate(cmd, x, wh, P, ap, st, u, 1e-3)
-        td, tb = twin.step(cmd[drv.C_DRIVE], cmd[drv.C_BRAKE], x[X_VX], wh[W_KAPPA], 1e-3)
+        td, tb = twin.step(cmd[drv.C_DRIVE], cmd[drv.C_BRAKE], x[X_VX], wh[W_KAPPA], x[X_W:X_W + 4],
+                           x[X_AXF], 1e-3)
         np.testing.assert_allclose(u[U_TD:U_TD + 4], td, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(u[U_TB:U_TB + 4], tb, rtol=1e-12, atol=1e-9)
         seen_modes.update(int(m) for m in st[act.AS_MODE:act.AS_MODE + 4])
@@ -589,11 +608,34 @@ def test_pitch_mode_is_off_by_default_and_tilts_only_the_body(drives):
     assert np.max(np.abs(imu["AccelX"] - imu_off["AccelX"])) > 0.2
 
 
-def test_braking_deceleration_limited_by_mu_and_abs_bounds_slip(drives):
-    d = drives["braking_mu_step_strong"]
+#: The tyre sensitivity's simulator (README, *Sensitivity: the tyre's μ scaling*): the μ^p tyre
+#: fitted to Burckhardt's curves and the ABS that regulates on it.
+CH_BURCKHARDT = ChassisOptions(tyre_mu_slip_exponent=BURCKHARDT_MU_SLIP_EXPONENT, abs_mode="wheel_decel")
+
+
+@pytest.fixture(scope="module")
+def burckhardt_braking():
+    return _drive("braking_mu_step_strong", CH_BURCKHARDT)
+
+
+def _low_mu_braking(d):
+    """Samples braking with both left wheels on μ = 0.3 above 2 m/s."""
+    braking = d["brake_torque_fl_n_m"] > 100.0
+    return braking & (d["mu_max_fl"] < 0.5) & (d["mu_max_rl"] < 0.5) & (d["v_x_m_s"] > 2.0)
+
+
+def _low_mu_peak_slip(chassis: ChassisOptions) -> float:
+    """The longitudinal peak slip on μ = 0.3, 0.3^p·κ_pk, negative (braking)."""
+    lon = VEH.pacejka_longitudinal
+    return -(0.3 ** chassis.tyre_mu_slip_exponent) * peak_slip(lon.B, lon.C, lon.E)
+
+
+@pytest.mark.parametrize("tyre", ["default", "burckhardt"])
+def test_braking_deceleration_limited_by_mu_and_abs_bounds_slip(drives, burckhardt_braking, tyre):
+    d = drives["braking_mu_step_strong"] if tyre == "default" else burckhardt_braking
     braking = d["brake_torque_fl_n_m"] > 100.0
     high = braking & (d["mu_max_rl"] > 0.9) & (d["mu_max_fl"] > 0.9)
-    low = braking & (d["mu_max_fl"] < 0.5) & (d["mu_max_rl"] < 0.5) & (d["v_x_m_s"] > 2.0)
+    low = _low_mu_braking(d)
     drag = 0.5 * VEH.air_density_kg_m3 * VEH.drag_coefficient * VEH.frontal_area_m2 * d["v_x_m_s"] ** 2
     limit = 1.0 * G + drag / VEH.mass_kg + 0.05
     assert np.all(-d["a_x_m_s2"][high] <= limit[high])
@@ -608,6 +650,48 @@ def test_braking_deceleration_limited_by_mu_and_abs_bounds_slip(drives):
         locked = np.concatenate([[0], (slip < -0.9).astype(int), [0]])
         runs = np.flatnonzero(np.diff(locked) == -1) - np.flatnonzero(np.diff(locked) == 1)
         assert runs.size == 0 or runs.max() * DT_S < 0.1
+
+
+def test_wheel_decel_abs_regulates_around_the_low_mu_peak_of_the_burckhardt_tyre(burckhardt_braking):
+    # On μ = 0.3 the μ^p tyre peaks at 0.3^p·κ_pk ≈ −0.076: the wheel-deceleration trigger keeps the
+    # wheels cycling around it, using most of the grip (measured: 2.4–2.5 % of samples beyond twice
+    # the peak slip, F_x/(μF_z) 0.76–0.78).
+    d = burckhardt_braking
+    kappa_pk = _low_mu_peak_slip(CH_BURCKHARDT)
+    low = _low_mu_braking(d)
+    for w in WHEELS:
+        sel = low & (d[f"mu_max_{w}"] < 0.5)
+        slip = d[f"slip_{w}"][sel]
+        assert abs(np.median(slip)) < abs(kappa_pk)
+        assert np.mean(slip < 2.0 * kappa_pk) < 0.08
+        use = -d[f"f_x_{w}_n"][sel] / (0.3 * d[f"f_z_{w}_n"][sel])
+        assert np.mean(use) > 0.73
+
+
+def test_slip_window_abs_overruns_the_low_mu_peak_of_the_burckhardt_tyre():
+    # Why the μ^p tyre needs the other ABS: the window −0.16 / −0.06, set around the dry peak,
+    # lets the wheels run past twice the μ = 0.3 peak slip far more often (measured 16–17 %).
+    chassis = dataclasses.replace(CH_BURCKHARDT, abs_mode="slip_window")
+    d = _drive("braking_mu_step_strong", chassis)
+    kappa_pk = _low_mu_peak_slip(chassis)
+    low = _low_mu_braking(d)
+    for w in WHEELS:
+        slip = d[f"slip_{w}"][low & (d[f"mu_max_{w}"] < 0.5)]
+        assert np.mean(slip < 2.0 * kappa_pk) > 0.10
+
+
+def test_defaults_are_the_old_tyre_and_the_slip_window_abs():
+    # Default p = 0: D alone scales with μ (the whole curve is μ times the μ = 1 curve, peak slip
+    # fixed), and the ABS is the fixed slip window; both are what the accuracy tables are built on.
+    assert CH.tyre_mu_slip_exponent == 0.0 and CH.abs_mode == "slip_window"
+    assert P[P_TYRE + T_P] == 0.0 and act.actuator_params(CH)[act.AP_ABS_MODE] == act.ABS_SLIP_WINDOW
+    out, ref = np.zeros(2), np.zeros(2)
+    for kappa, alpha in ((-0.3, 0.0), (-0.05, 0.02), (0.0, 0.12), (-0.14, -0.06)):
+        for fz in (2500.0, 5616.0):
+            _combined(kappa, alpha, fz, 1.0, TP, ref)
+            for mu in (0.3, 0.6):
+                _combined(kappa, alpha, fz, mu, TP, out)
+                np.testing.assert_allclose(out, mu * ref, rtol=1e-12)
 
 
 def test_without_abs_the_wheels_lock():

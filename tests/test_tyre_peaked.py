@@ -1,5 +1,6 @@
 """The peaked axle tyre of the sideslip filter (issue #8) against its twin and its physics."""
 
+import dataclasses
 import math
 
 import naive
@@ -7,10 +8,11 @@ import numpy as np
 import pytest
 from numba import njit
 
-from estimator_rt.config import G, VehicleConfig
+from estimator_rt.config import G, PacejkaLateral, VehicleConfig
 from estimator_rt.models import params as P
 from estimator_rt.models.single_track import euler_step_peaked, lateral_acceleration_peaked
-from estimator_rt.models.tyre_peaked import _mf_shape_f32, axle_lateral_fy, mf_lateral_fy
+from estimator_rt.models.tyre_peaked import _axle_shape_b, _mf_shape_f32, axle_lateral_fy, mf_lateral_fy
+from estimator_rt.sim.options import ChassisOptions
 from estimator_rt.sim.tyre import peak_slip
 
 VEH = VehicleConfig()
@@ -66,8 +68,8 @@ def test_single_track_peaked_matches_twin():
 
 def test_peak_is_mu_at_nominal_load_and_falls_beyond_it():
     pl = VEH.pacejka_lateral
-    a_pk = peak_slip(pl.B, pl.C, pl.E)
     for mu in (0.6, 1.0):
+        a_pk = peak_slip(pl.B, pl.C, pl.E) * mu ** pl.mu_slip_exponent
         peak = mf_lateral_fy(a_pk, FZ_N, mu, PV)
         assert peak == pytest.approx(mu * FZ_N, rel=1e-9)
         assert mf_lateral_fy(0.98 * a_pk, FZ_N, mu, PV) < peak
@@ -79,6 +81,40 @@ def test_peak_is_mu_at_nominal_load_and_falls_beyond_it():
     # Slope at α = 0 is B·C·D (thesis eq. 48).
     h = 1e-6
     assert mf_lateral_fy(h, FZ_N, 1.0, PV) / h == pytest.approx(pl.B * pl.C * FZ_N, rel=1e-5)
+
+
+@pytest.mark.parametrize("p", [0.0, 0.53, 1.0])
+def test_mu_scales_peak_by_mu_peak_slip_by_mu_p_and_stiffness_by_mu_1_minus_p(p):
+    # Generalised similarity F(α; μ) = μ·F_ref(α/μ^p), at every load; μ = 1 is the reference curve.
+    pl = dataclasses.replace(VEH.pacejka_lateral, mu_slip_exponent=p)
+    pv = P.vehicle_params(dataclasses.replace(VEH, pacejka_lateral=pl))
+    a_ref = peak_slip(pl.B, pl.C, pl.E)
+    h = 1e-7
+    for fz in (2500.0, FZ_N, 8000.0):
+        d_ref = (pl.a1 * fz + pl.a2) / PV[P.PL_MU_N] * fz
+        for mu in (0.2, 0.3, 0.6, 1.0, 1.2):
+            stiffness = mu ** (1 - p) * pl.B * pl.C * d_ref
+            assert mf_lateral_fy(h, fz, mu, pv) / h == pytest.approx(stiffness, rel=1e-5)
+            alpha = np.linspace(0.0, 3.0 * a_ref * mu ** p, 30001)
+            fy = np.array([mf_lateral_fy(a, fz, mu, pv) for a in alpha])
+            j = np.argmax(fy)
+            assert fy[j] == pytest.approx(mu * d_ref, rel=1e-9)
+            assert alpha[j] == pytest.approx(a_ref * mu ** p, rel=1e-3)
+        for a in (-0.2, 0.01, 0.05, 0.3):
+            assert mf_lateral_fy(a, fz, 1.0, pv) == mf_lateral_fy(a, fz, 1.0, PV)
+
+
+def test_filter_tyre_mu_scaling_defaults_to_the_old_tyre():
+    # Default p = 0, as the simulator's default tyre: B stays put (bit for bit, so the default
+    # filter computes what it did before the μ^p option) and the whole curve scales with μ.
+    assert PacejkaLateral().mu_slip_exponent == ChassisOptions().tyre_mu_slip_exponent == 0.0
+    assert PV[P.PL_MU_P] == 0.0
+    for mu in (0.0, 0.2, 0.3, 0.6, 1.0, 1.2, math.nan):
+        assert _axle_shape_b(mu, PV) == PV[P.PL_B]
+    for a in (-0.2, 0.01, 0.05, 0.3):
+        for mu in (0.3, 0.6):
+            ref = mf_lateral_fy(a, FZ_N, 1.0, PV)
+            assert mf_lateral_fy(a, FZ_N, mu, PV) == pytest.approx(mu * ref, rel=1e-12)
 
 
 def test_load_transfer_costs_axle_grip_and_longitudinal_force_uses_it_up():

@@ -25,6 +25,7 @@ pacejka_lateral:                 # §7.2, eq. (48), fitted on this vehicle
   a1: -0.0000197392
   a2: 1.09568
   E: 0.0
+  mu_slip_exponent: 0.0          # not in the thesis: the fitted tyre's μ scaling, peak slip ∝ μ^p; 0 = D ∝ μ at fixed B as the simulator's default; 0.53 Burckhardt (sim/tyre.py)
 pacejka_longitudinal:            # not in the thesis: typical dry-asphalt shape, simulator only
   B: 11.0
   C: 1.65

@@ -42,10 +42,10 @@ import numpy as np
 from numba import njit
 
 from ..config import SideslipConfig
-from ..models.params import A1, A2, C_Y1, C_Y2, FZ1_0, FZ2_0, J_Z, MASS, PL_B, PL_C, PL_E
+from ..models.params import A1, A2, C_Y1, C_Y2, FZ1_0, FZ2_0, J_Z, MASS, PL_C, PL_E
 from ..models.single_track import N_STATE, V_Y, R, _slip_angles
 from ..models.tyre_linear import _saturating_linear
-from ..models.tyre_peaked import _axle_grip, _mf_shape_f32
+from ..models.tyre_peaked import _axle_grip, _axle_shape_b, _mf_shape_f32
 from ..models.vecmath import _atan, _atan_f32, _exp_nonpositive, _sin_f32
 from . import rng as _rng
 from .resampling import _effective_sample_size, _systematic
@@ -144,40 +144,43 @@ def _predict_weigh_paper(x, log_w, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1,
 
 
 @njit(cache=True, error_model="numpy")
-def _axle_shapes_f32(s32, d1, d2, b, c, e):
+def _axle_shapes_f32(s32, d1, d2, b1, b2, c, e):
     """In place: the slip-angle atan arguments (v ± a r)/u in ``s32[0]``, ``s32[1]`` become the
-    axles' shape factors sin(C atan(Bα − E(Bα − atan Bα))) of α_i = δ_i − atan(arg), eqs. (2), (48).
+    axles' shape factors sin(C atan(B_iα − E(B_iα − atan B_iα))) of α_i = δ_i − atan(arg), eqs. (2),
+    (48), with each axle's B_i = B/μ_i^p (``tyre_peaked._axle_shape_b``).
 
-    All float32 (``d1``, ``d2``, ``b``, ``c``, ``e`` too), so the loop runs 8 lanes wide. With E = 0
-    (this car's fit, sideslip-kalman-thesis §7.2) Bα − 0·(Bα − atan Bα) is Bα exactly for a finite
-    α, so that loop leaves out the inner atan: the same values, a third fewer atans.
+    All float32 (``d1``, ``d2``, ``b1``, ``b2``, ``c``, ``e`` too), so the loop runs 8 lanes wide.
+    With E = 0 (this car's fit, sideslip-kalman-thesis §7.2) Bα − 0·(Bα − atan Bα) is Bα exactly for
+    a finite α, so that loop leaves out the inner atan: the same values, a third fewer atans.
     """
     if e == 0.0:
         for i in range(s32.shape[1]):
-            s32[0, i] = _sin_f32(c * _atan_f32(b * (d1 - _atan_f32(s32[0, i]))))
-            s32[1, i] = _sin_f32(c * _atan_f32(b * (d2 - _atan_f32(s32[1, i]))))
+            s32[0, i] = _sin_f32(c * _atan_f32(b1 * (d1 - _atan_f32(s32[0, i]))))
+            s32[1, i] = _sin_f32(c * _atan_f32(b2 * (d2 - _atan_f32(s32[1, i]))))
     else:
         for i in range(s32.shape[1]):
-            s32[0, i] = _mf_shape_f32(d1 - _atan_f32(s32[0, i]), b, c, e)
-            s32[1, i] = _mf_shape_f32(d2 - _atan_f32(s32[1, i]), b, c, e)
+            s32[0, i] = _mf_shape_f32(d1 - _atan_f32(s32[0, i]), b1, c, e)
+            s32[1, i] = _mf_shape_f32(d2 - _atan_f32(s32[1, i]), b2, c, e)
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, g1, g2, b, cc, e,
-                          a1, a2, inv_mass, inv_jz, dt, pv, pr, ay, r_meas, w_ay, w_r):
-    """Steps 2–5 with the peaked tyre; the axle grips ``g1``, ``g2`` (``tyre_peaked._axle_grip``) are the
-    step's. The slip angles and shape factors (per particle two for f, two for h) are float32 loops of
-    their own (``_axle_shapes_f32``, scratch ``s32``); the state, forces and weights stay float64."""
+def _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, g1, g2, b1, b2,
+                          cc, e, a1, a2, inv_mass, inv_jz, dt, pv, pr, ay, r_meas, w_ay, w_r):
+    """Steps 2–5 with the peaked tyre; the axle grips ``g1``, ``g2`` (``tyre_peaked._axle_grip``) and
+    shape factors ``b1``, ``b2`` = B/μ_i^p (``tyre_peaked._axle_shape_b``) are the step's. The slip
+    angles and shape factors (per particle two for f, two for h) are float32 loops of their own
+    (``_axle_shapes_f32``, scratch ``s32``); the state, forces and weights stay float64."""
     n = x.shape[1]
     d1f = np.float32(d1)
     d2f = np.float32(d2)
-    bf = np.float32(b)
+    b1f = np.float32(b1)
+    b2f = np.float32(b2)
     cf = np.float32(cc)
     ef = np.float32(e)
     for i in range(n):
         s32[0, i] = np.float32((x[V_Y, i] + a1 * x[R, i]) * inv_u)
         s32[1, i] = np.float32((x[V_Y, i] - a2 * x[R, i]) * inv_u)
-    _axle_shapes_f32(s32, d1f, d2f, bf, cf, ef)
+    _axle_shapes_f32(s32, d1f, d2f, b1f, b2f, cf, ef)
     for i in range(n):
         v = x[V_Y, i]
         r = x[R, i]
@@ -189,7 +192,7 @@ def _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2
         x[R, i] = r
         s32[0, i] = np.float32((v + a1 * r) * inv_u)
         s32[1, i] = np.float32((v - a2 * r) * inv_u)
-    _axle_shapes_f32(s32, d1f, d2f, bf, cf, ef)
+    _axle_shapes_f32(s32, d1f, d2f, b1f, b2f, cf, ef)
     for i in range(n):
         f1 = fx1 * s1 + g1 * np.float64(s32[0, i]) * c1
         f2 = fx2 * s2 + g2 * np.float64(s32[1, i]) * c2
@@ -237,7 +240,8 @@ def _sideslip_step(x, log_w, w, x_tmp, s32, idx, nz, nz_ptr, nz_bits, rng, p, c,
         g1 = _axle_grip(q[Q_FZ_FL], q[Q_FZ_FL + 1], fx1, mu1, p)
         g2 = _axle_grip(q[Q_FZ_FL + 2], q[Q_FZ_FL + 3], fx2, mu2, p)
         _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, g1, g2,
-                              p[PL_B], p[PL_C], p[PL_E], p[A1], p[A2], inv_mass, inv_jz, q[Q_DT],
+                              _axle_shape_b(mu1, p), _axle_shape_b(mu2, p), p[PL_C], p[PL_E], p[A1],
+                              p[A2], inv_mass, inv_jz, q[Q_DT],
                               c[C_PROC_V], c[C_PROC_R], q[Q_AY], q[Q_R], w_ay, w_r)
     else:
         _predict_weigh_paper(x, log_w, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, p[C_Y1], p[C_Y2],

@@ -33,6 +33,7 @@ index                   unit         meaning
 ``PL_A1``, ``PL_A2``    1/N, -       its peak-friction load terms μ(F_z) = a1·F_z + a2
 ``PL_MU_N``             -            a1·F_zN + a2: the fit's peak friction at nominal load
 ``PITCH_GRADIENT``      rad/(m/s²)   steady-state pitch (nose down) per unit of −a_x,meas
+``PL_MU_P``             -            exponent p of the peaked tyre's μ scaling, peak slip ∝ μ^p
 ======================  ===========  ==========================================================
 """
 
@@ -74,7 +75,8 @@ PL_A1 = 28
 PL_A2 = 29
 PL_MU_N = 30
 PITCH_GRADIENT = 31
-N_PARAMS = 32
+PL_MU_P = 32
+N_PARAMS = 33
 
 
 def pacejka_peak_n(vehicle: VehicleConfig, fz_n: float) -> float:
@@ -172,4 +174,5 @@ def vehicle_params(vehicle: VehicleConfig) -> np.ndarray:
     p[PL_A1], p[PL_A2] = pl.a1, pl.a2
     p[PL_MU_N] = pl.a1 * p[FZ_NOM] + pl.a2
     p[PITCH_GRADIENT] = vehicle.pitch_gradient_rad_per_m_s2
+    p[PL_MU_P] = pl.mu_slip_exponent
     return p

@@ -10,19 +10,27 @@ filter's μ̂ or the fixed μ): the fit is this car's tyre on a dry track, taken
 degressive load term makes an axle lose grip under lateral load transfer (two wheels on
 F_z ± ΔF_z give less than twice one on F_z) and gain it under longitudinal transfer.
 
+Off μ = 1 the curve scales by the generalised similarity method (Pacejka, Tire and Vehicle
+Dynamics, 3rd ed., §4.3.2, slip axis scaled by μ^p): F_y0(α; μ) = μ·F_y0,ref(α/μ^p), i.e. D ∝ μ
+and B → B/μ^p, so the peak slip angle scales with μ^p and the cornering stiffness with μ^(1−p).
+p = ``PacejkaLateral.mu_slip_exponent`` (params ``PL_MU_P``), the fitted tyre's μ scaling. Its
+default 0 multiplies the whole curve by μ (stiffness ∝ μ), as the simulator's default tyre does;
+0.53 is the fit to Burckhardt's μ-slip curves (``sim.tyre``), the tyre sensitivity case.
+
 The axle's longitudinal force F_x (braking, driving) uses up grip: the lateral force is scaled
 by the friction ellipse √(1 − (F_x / (μ F_z,axle))²), with the longitudinal peak μ·F_z.
 
-An axle's force is (D_left + D_right) · ellipse · shape(α): the first two factors are the same for
-every particle of a step (``_axle_grip``), the shape is the per-particle work (``_mf_shape``; the
-sideslip filter evaluates it in float32, ``_mf_shape_f32``, issue #5).
+An axle's force is (D_left + D_right) · ellipse · shape(α; B/μ^p): the first two factors and the
+axle's shape factor B/μ^p are the same for every particle of a step (``_axle_grip``,
+``_axle_shape_b``), the shape is the per-particle work (``_mf_shape``; the sideslip filter
+evaluates it in float32, ``_mf_shape_f32``, issue #5).
 """
 
 import math
 
 from numba import njit
 
-from .params import PL_A1, PL_A2, PL_B, PL_C, PL_E, PL_MU_N
+from .params import PL_A1, PL_A2, PL_B, PL_C, PL_E, PL_MU_N, PL_MU_P
 from .vecmath import _atan, _atan_f32, _sin, _sin_f32
 
 
@@ -34,6 +42,18 @@ def _wheel_peak(fz, mu, p):
         return 0.0
     d = mu * (p[PL_A1] * fz + p[PL_A2]) / p[PL_MU_N] * fz
     return d if d > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _axle_shape_b(mu, p):
+    """The shape factor B/μ^p of an axle on friction μ [1/rad] (module docstring).
+
+    A μ that is not > 0 (NaN too) gives B: that axle's grip is 0 (``_wheel_peak``), and B keeps
+    its shape finite, where B/0 would make 0·shape a NaN at α = 0.
+    """
+    if not mu > 0.0:
+        return p[PL_B]
+    return p[PL_B] / mu ** p[PL_MU_P]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -78,16 +98,17 @@ def _axle_grip(fz_left, fz_right, fx, mu, p):
 
 @njit(cache=True, error_model="numpy")
 def _mf_lateral(alpha, fz, mu, p):
-    return _wheel_peak(fz, mu, p) * _mf_shape(alpha, p[PL_B], p[PL_C], p[PL_E])
+    return _wheel_peak(fz, mu, p) * _mf_shape(alpha, _axle_shape_b(mu, p), p[PL_C], p[PL_E])
 
 
 @njit(cache=True, error_model="numpy")
 def _axle_lateral(alpha, fz_left, fz_right, fx, mu, p):
-    return _axle_grip(fz_left, fz_right, fx, mu, p) * _mf_shape(alpha, p[PL_B], p[PL_C], p[PL_E])
+    return _axle_grip(fz_left, fz_right, fx, mu, p) * _mf_shape(alpha, _axle_shape_b(mu, p), p[PL_C], p[PL_E])
 
 
 def mf_lateral_fy(alpha_rad: float, fz_n: float, mu: float, params) -> float:
-    """One wheel's lateral force F_y0 [N], eq. (48), sideslip-kalman-thesis §7.2, peak μ at F_zN.
+    """One wheel's lateral force F_y0 [N], eq. (48), sideslip-kalman-thesis §7.2, peak μ at F_zN,
+    peak slip angle scaled by μ^p (module docstring).
 
     Parameters
     ----------
@@ -96,7 +117,8 @@ def mf_lateral_fy(alpha_rad: float, fz_n: float, mu: float, params) -> float:
     fz_n : float
         Vertical wheel load F_z [N]; ≤ 0 (a lifted wheel) or NaN gives 0.
     mu : float
-        Peak friction at the nominal load [-]; ≤ 0 or NaN gives 0.
+        Peak friction at the nominal load [-]; ≤ 0 or NaN gives 0. Also scales the slip angle
+        axis by μ^p, p = ``params[PL_MU_P]``.
     params : ndarray, shape (N_PARAMS,)
         From ``params.vehicle_params``.
     """

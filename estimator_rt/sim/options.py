@@ -32,6 +32,15 @@ class ChassisOptions:
     pitch_inertia_kg_m2: float = 4064.0
     #: Damping ratio of the pitch mode [-], as the roll mode's (Gillespie §7: 0.3–0.6).
     pitch_damping_ratio: float = 0.5
+    #: Exponent p of the tyre's road friction scaling (``tyre``): F(κ; μ) = μ·F_ref(κ/μ^p), so
+    #: the peak slip is ∝ μ^p and the slip stiffness ∝ μ^(1−p). 0 (default): D alone scales with
+    #: μ, the peak slip is the dry one on every road. ``tyre.BURCKHARDT_MU_SLIP_EXPONENT`` = 0.53 is the
+    #: least-squares slope of log peak slip on log peak μ over Burckhardt's dry asphalt, wet
+    #: asphalt, snow and ice curves (Burckhardt 1993; fit in the ``tyre`` docstring), i.e. closer
+    #: to measured tyres; the default stays 0 because the filters' tables and acceptance tests
+    #: are built on that tyre. What 0.53 changes is measured by ``bench accuracy``'s tyre
+    #: sensitivity (README, *Sensitivity: the tyre's μ scaling*).
+    tyre_mu_slip_exponent: float = 0.0
     #: Driven axles: "fwd" (the friction paper's car is front-wheel driven), "rwd", or "awd"
     #: (50/50); torque split equally left/right (open differential).
     drivetrain: Literal["fwd", "rwd", "awd"] = "fwd"
@@ -41,11 +50,22 @@ class ChassisOptions:
     #: Rate of brake torque build-up and release at one wheel without ABS [N·m/s]: a full stop
     #: torque of ~3 kN·m in ~0.15 s, typical of a hydraulic booster.
     brake_rate_n_m_s: float = 20000.0
-    #: ABS: release below this slip, reapply above the second (hysteresis), both negative; the
-    #: longitudinal magic formula peaks near κ = −0.14.
+    #: ABS logic (``actuators``): "slip_window" (default) releases below ``abs_slip_release``
+    #: and re-applies above ``abs_slip_reapply`` (hysteresis, both negative; the longitudinal
+    #: magic formula peaks near κ = −0.14 at p = 0). "wheel_decel" releases when the wheel
+    #: decelerates faster than the car by more than ``abs_wheel_decel_m_s2`` (it has passed its
+    #: force peak, wherever that lies on this road), ``abs_slip_release`` as a backstop, and
+    #: re-applies once the slip has recovered to ``abs_reapply_slip_fraction`` of the slip at
+    #: release: the logic for a tyre whose peak slip moves with μ (p > 0). Below the peak the
+    #: wheel's excess deceleration is v·dκ/dt ≲ 5 m/s² at the full brake rate (C_κ ≈ B·C·F_z);
+    #: past it the torque surplus decelerates the wheel by tens to hundreds of m/s². The
+    #: fraction 0.375 is the fixed pair −0.06 / −0.16.
     abs_enabled: bool = True
+    abs_mode: Literal["slip_window", "wheel_decel"] = "slip_window"
     abs_slip_release: float = -0.16
     abs_slip_reapply: float = -0.06
+    abs_wheel_decel_m_s2: float = 20.0
+    abs_reapply_slip_fraction: float = 0.375
     #: ABS pressure dump and re-apply rates [N·m/s]: dump fast, re-apply slower (ABS valve logic).
     abs_release_rate_n_m_s: float = 40000.0
     abs_apply_rate_n_m_s: float = 8000.0

@@ -109,7 +109,7 @@ def vehicle_params(vehicle: VehicleConfig, chassis: ChassisOptions) -> np.ndarra
     k_net_pitch = vehicle.pitch_stiffness_n_m_rad - vehicle.mass_kg * G * vehicle.cg_height_m
     p[P_CTHETA] = 2.0 * chassis.pitch_damping_ratio * math.sqrt(k_net_pitch * chassis.pitch_inertia_kg_m2)
     p[P_TYRE:] = tyre_params(vehicle.pacejka_lateral, vehicle.pacejka_longitudinal,
-                               vehicle.mass_kg * G / 4.0)
+                             vehicle.mass_kg * G / 4.0, chassis.tyre_mu_slip_exponent)
     return p
 
 
