@@ -232,19 +232,13 @@ def cmd_bench(args) -> int:
         report["sideslip_accuracy"], report["friction_accuracy"] = r_side, r_fric
         text += ["### Sideslip (cf. sideslip-particle-filter-4ws Table 1)", t_side,
                  "### Friction (cf. friction-particle-filter Table 1)", t_fric]
-        from .tyre_sensitivity import SENSITIVITY_CHASSIS, friction_sensitivity, ramp_sensitivity
+        from .tyre_sensitivity import sensitivity_report
 
         print("tyre sensitivity:", file=sys.stderr)
-        sens_dir = out / "logs" / "tyre_sensitivity"
-        t_sens, r_sens = friction_sensitivity(cfg, r_fric, sens_dir, args.seed,
-                                              progress=lambda s: print(s, file=sys.stderr))
-        t_ramp, r_ramp = ramp_sensitivity(cfg, sens_dir / "ramp", args.seed,
-                                          progress=lambda s: print(s, file=sys.stderr))
-        report["tyre_sensitivity"] = {"friction": r_sens, "ramp": r_ramp}
-        p = SENSITIVITY_CHASSIS.tyre_mu_slip_exponent
-        text += [f"### Tyre sensitivity: simulator tyre μ^p (p = {p}) with the wheel-deceleration ABS, "
-                 f"filter tyre μ^p (p = {p}); friction, strategy {cfg.friction.strategy}, seed {args.seed}",
-                 t_sens, f"### Tyre sensitivity: sideslip on the μ = 0.6 ramp (seed {args.seed})", t_ramp]
+        t_sens, report["tyre_sensitivity"] = sensitivity_report(
+            cfg, r_fric, out / "logs" / "tyre_sensitivity", args.seed,
+            progress=lambda s: print(s, file=sys.stderr))
+        text.append(t_sens)
     md = "\n\n".join(text) + "\n"
     (out / f"bench_{args.what}.md").write_text(md, encoding="utf-8")
     (out / f"bench_{args.what}.json").write_text(json.dumps(report, indent=2, default=float),
