@@ -15,7 +15,8 @@ demand is reached. ``ChassisOptions.abs_mode`` chooses what "towards locking" an
   passed the peak of its force curve, wherever that lies on this road), the fixed release slip
   as a backstop; re-apply once the slip has recovered to a fraction of the slip at which it was
   released. Needed with a tyre whose peak slip shrinks with μ (p = 0.53): there the dry window
-  lets the wheels run to 2–3 times their peak slip on μ = 0.3 (README, *Simulator*).
+  lets the wheels run far past their peak slip on μ = 0.3 (README, *Sensitivity: the tyre's μ
+  scaling*).
 
 Traction control is a slip-threshold idea on the engine: a torque factor falls while a driven
 wheel slips beyond a threshold and recovers below a lower one.
