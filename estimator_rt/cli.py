@@ -232,6 +232,13 @@ def cmd_bench(args) -> int:
         report["sideslip_accuracy"], report["friction_accuracy"] = r_side, r_fric
         text += ["### Sideslip (cf. sideslip-particle-filter-4ws Table 1)", t_side,
                  "### Friction (cf. friction-particle-filter Table 1)", t_fric]
+        from .tyre_sensitivity import sensitivity_report
+
+        print("tyre sensitivity:", file=sys.stderr)
+        t_sens, report["tyre_sensitivity"] = sensitivity_report(
+            cfg, r_fric, out / "logs" / "tyre_sensitivity", args.seed,
+            progress=lambda s: print(s, file=sys.stderr))
+        text.append(t_sens)
     md = "\n\n".join(text) + "\n"
     (out / f"bench_{args.what}.md").write_text(md, encoding="utf-8")
     (out / f"bench_{args.what}.json").write_text(json.dumps(report, indent=2, default=float),
