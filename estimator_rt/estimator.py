@@ -37,7 +37,6 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
     margin = ec[cond.EC_MU_FLOOR_MARGIN]
     floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
     m_ay_l = p[MASS] * ss_q[spf.Q_AY] / p[WHEELBASE]
-    mz_l = ss_q[spf.Q_MZ] / p[WHEELBASE]
     for axle in range(2):
         mu = ec[cond.EC_MU_FIXED]
         if ec[cond.EC_MU_FROM_FRICTION] > 0.5:
@@ -50,12 +49,11 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
             if n > 0:
                 mu = total / n
         if floor_on:
-            # Steady-state split of m a_y* over the axles, with the axles' lateral forces also
-            # holding the left / right F_x yaw moment (ṙ = 0 in eq. 1b with M_x), then into the
-            # wheel plane (module docstring of ``models.mu_floor``).
+            # Steady-state split of m a_y* over the axles, then into the wheel plane (module
+            # docstring of ``models.mu_floor``).
             delta = ss_q[spf.Q_DELTA1 + axle]
             fx = ss_q[spf.Q_FX1 + axle]
-            fy_body = m_ay_l * p[A2] - mz_l if axle == 0 else m_ay_l * p[A1] + mz_l
+            fy_body = m_ay_l * (p[A2] if axle == 0 else p[A1])
             fy = (fy_body - fx * math.sin(delta)) / math.cos(delta)
             floor = margin * _axle_mu_floor(fy, fx, ss_q[spf.Q_FZ_FL + 2 * axle],
                                             ss_q[spf.Q_FZ_FL + 2 * axle + 1], p)

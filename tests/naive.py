@@ -144,38 +144,24 @@ def axle_mu_floor(fy, fx, fz_l, fz_r, p):
 
 def sideslip_mu_used(mu_source, margin, q, p):
     """(μ front, μ rear) of ``estimator._axle_mu``: the source's μ, at least margin × the floor of
-    the steady-state axle forces (m a_y* a2 − M_x)/l, (m a_y* a1 + M_x)/l in the wheel plane (M_x the
-    left / right F_x yaw moment ``Q_MZ``); no floor if a_y is invalid."""
+    the steady-state axle forces m a_y* a2/l, m a_y* a1/l in the wheel plane; no floor if a_y is invalid."""
     from estimator_rt.filters import sideslip_pf as S
 
     out = []
-    mz = q[S.Q_MZ]
-    for axle, (share, sign, d, fx) in enumerate(((p[P.A2], -1.0, q[S.Q_DELTA1], q[S.Q_FX1]),
-                                                  (p[P.A1], 1.0, q[S.Q_DELTA2], q[S.Q_FX2]))):
+    for axle, (share, d, fx) in enumerate(((p[P.A2], q[S.Q_DELTA1], q[S.Q_FX1]),
+                                            (p[P.A1], q[S.Q_DELTA2], q[S.Q_FX2]))):
         mu = mu_source[axle]
         if margin > 0 and q[S.Q_AY_OK] > 0.5:
-            fy_body = (p[P.MASS] * q[S.Q_AY] * share + sign * mz) / p[P.WHEELBASE]
-            fy = (fy_body - fx * math.sin(d)) / math.cos(d)
+            fy = (p[P.MASS] * q[S.Q_AY] * share / p[P.WHEELBASE] - fx * math.sin(d)) / math.cos(d)
             fz = q[S.Q_FZ_FL + 2 * axle:S.Q_FZ_FL + 2 * axle + 2]
             mu = max(mu, margin * axle_mu_floor(fy, fx, fz[0], fz[1], p))
         out.append(mu)
     return tuple(out)
 
 
-def track_yaw_moment(fx, d1, d2, p):
-    """Σ −y_i F_x,i cos δ_i over the wheels at y_i = ±t_i/2 (y left); an axle with a NaN force gives 0."""
-    m = 0.0
-    for axle, (half, d) in enumerate(((0.5 * p[P.TRACK_F], d1), (0.5 * p[P.TRACK_R], d2))):
-        left, right = fx[2 * axle], fx[2 * axle + 1]
-        if math.isfinite(left) and math.isfinite(right):
-            m += -half * left * math.cos(d) + half * right * math.cos(d)
-    return m
-
-
-def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p, mz=0.0):
+def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
     """``single_track_peaked`` as the sideslip filter computes it: the atan arguments (v ± a r)/u
-    rounded to float32, slip angles and shape factors in float32 (``mf_shape_f32``), the rest float64;
-    ``mz`` [N·m] the yaw moment of unequal left / right F_x added to J_z ṙ."""
+    rounded to float32, slip angles and shape factors in float32 (``mf_shape_f32``), the rest float64."""
     a1, a2 = p[P.A1], p[P.A2]
     inv_u = 1.0 / u
     alpha1 = _f(d1) - atan_f32(_f((v + a1 * r) * inv_u))
@@ -185,7 +171,7 @@ def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p, mz=0.0):
     lat1 = fx1 * math.sin(d1) + fy1 * math.cos(d1)
     lat2 = fx2 * math.sin(d2) + fy2 * math.cos(d2)
     a_y = (lat1 + lat2) / p[P.MASS]
-    return a_y - u * r, (lat1 * a1 - lat2 * a2 + mz) / p[P.J_Z], a_y
+    return a_y - u * r, (lat1 * a1 - lat2 * a2) / p[P.J_Z], a_y
 
 
 def single_track_peaked(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
@@ -444,7 +430,7 @@ def sideslip_step(x, log_w, gen, p, c, q, est):
     loglik = []
     for i in range(n):
         if peaked:
-            vd, rd, _ = single_track_peaked_f32(x[i][0], x[i][1], *args, fz, p, q[S.Q_MZ])
+            vd, rd, _ = single_track_peaked_f32(x[i][0], x[i][1], *args, fz, p)
             v, r = x[i][0] + q[S.Q_DT] * vd, x[i][1] + q[S.Q_DT] * rd
         else:
             v, r = euler_step(x[i][0], x[i][1], *args, q[S.Q_DT], p, q[S.Q_K1], q[S.Q_K2])

@@ -7,10 +7,7 @@ measurably generates: the filter's tyre saturates below the measured a_y and β�
 Axle lateral forces from the measured a_y* (steady-state yaw moment balance about the CG,
 sideslip-particle-filter-4ws eq. 1 with ṙ = 0), in body axes,
 
-    F_y1,body = (m a_y* a2 − M_x) / l,   F_y2,body = (m a_y* a1 + M_x) / l,
-
-M_x the yaw moment of unequal left / right longitudinal wheel forces (``single_track``,
-``_track_yaw_moment``; the caller, ``estimator._axle_mu``, adds it),
+    F_y1,body = m a_y* a2 / l,   F_y2,body = m a_y* a1 / l,
 
 and in the wheel plane of a steered axle F_yi = (F_yi,body − F_xi sin δ_i) / cos δ_i (the filter's
 f writes the body force as F_x sin δ + F_y cos δ). The filter's peaked axle tyre
