@@ -91,6 +91,8 @@ sideslip:
   peaked_noise_r_rad_s: 0.007      # issue 8: tuned on steering_pad_ramp, noise_r {.002..0.04} x W_ay {1..16}
   peaked_weight_a_y: 8.0           # (same grid; evaluated on the other manoeuvres, README)
   mu_floor_margin: 1.03             # grid 0.9..1.5 on steering_pad_ramp (mu -0.2 row vs nominal); 1.05 cost fast_lane_change 0.008 deg, README
+  track_moment_deadband_n_m: 340.0  # 3x the 113 N.m rms error of the left/right F_x yaw moment on the handling suite (seed 0), README
+  mu_split_margin: 0.1             # issue 8 item 5: the first value tried, not tuned (braking_mu_split seeds 0-3, README)
   estimator: particle_filter       # or kinematic_kf, ekf_linear, ekf_pacejka, ukf, washout, linear_bicycle (issue 7)
   baselines:                       # the literature's estimators, used when `estimator` names one
     kinematic_measurements: u      # sideslip-kalman-thesis §6.2; u_vint adds the a_y integral (§6.2.3)

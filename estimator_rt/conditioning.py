@@ -4,7 +4,8 @@ Runs once per cycle before the filters (DESIGN.md, "conditioning"): input validi
 bitmask, the step length, road-wheel angles, causal prefilters on a_x, a_y and r, roll-corrected
 a_y* (eq. 6; roll from the roll gradient or from the roll mode, ``models.roll``), optionally
 pitch-corrected a_x* (``models.pitch``), vertical wheel loads (thesis eq. 49), longitudinal tyre
-forces from the wheel equilibrium (friction paper eq. 4), the longitudinal speed (thesis §6.2,
+forces from the wheel equilibrium (friction paper eq. 4) and their left / right yaw moment
+(``single_track._track_yaw_moment``), the longitudinal speed (thesis §6.2,
 robust selection) and the longitudinal slip of each wheel. It writes the sideslip filter's input
 vector ``q`` (all but μ), the friction filter's ``meas`` and the estimator state ``st``; it
 allocates nothing.
@@ -47,6 +48,7 @@ from .models.longitudinal_speed import (
 from .models.params import A1, A2, FZ1_0, FZ2_0, PITCH_GRADIENT, R_S, STEERING_RATIO, TRACK_F, TRACK_R
 from .models.pitch import _ax_star, _pitch_corrected_ax
 from .models.roll import _ay_star, _body_mode_step, _roll_corrected_ay, _roll_gain_measured
+from .models.single_track import _track_yaw_moment
 from .models.wheel_equilibrium import _wheel_force
 from .models.wheel_loads import _wheel_loads
 from .outputs import Out
@@ -95,7 +97,9 @@ EC_PITCH_OMEGA = 15  #: [rad/s] undamped pitch natural frequency √(K_θ / I_θ
 EC_PITCH_ZETA = 16  #: [-] pitch damping ratio
 EC_FORCE_CUTOFF = 17  #: [Hz] low-pass of the bound force's wheel speed and torques, 0: off
 EC_MU_FLOOR_MARGIN = 18  #: [-] sideslip μ ≥ this × the μ the measured forces need, 0: no floor
-N_EC = 19
+EC_MZ_DEADBAND = 19  #: [N·m] shrinkage of the left / right F_x yaw moment; < 0: the moment is off
+EC_MU_SPLIT_MARGIN = 20  #: [-] a wheel's μ_lo or |F_x|/F_z this far above its neighbour's μ̂: a μ-split
+N_EC = 21
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -358,6 +362,21 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
         ss_q[spf.Q_K2] = 1.0
     for i in range(4):
         ss_q[spf.Q_FZ_FL + i] = st[S_FZ + i]
+    # The axle F_x split by load, not each wheel's own: the measured wheel F_x in the grip cost
+    # cornering_braking 0.086 -> 0.116 deg (README, item 5); each wheel keeps its own μ.
+    for axle in range(2):
+        fz = st[S_FZ + 2 * axle] + st[S_FZ + 2 * axle + 1]
+        share = st[S_FZ + 2 * axle] / fz if fz > 0.0 else 0.5
+        fx = fx1 if axle == 0 else fx2
+        ss_q[spf.Q_FX_FL + 2 * axle] = fx * share
+        ss_q[spf.Q_FX_FL + 2 * axle + 1] = fx * (1.0 - share)
+    # Shrunk by the dead band, not cut: the moment stays continuous in the wheel forces.
+    deadband = ec[EC_MZ_DEADBAND]
+    mz = 0.0
+    if deadband >= 0.0:
+        mz = _track_yaw_moment(st[S_FX], st[S_FX + 1], st[S_FX + 2], st[S_FX + 3], d1, d2, p)
+        mz = math.copysign(max(abs(mz) - deadband, 0.0), mz)
+    ss_q[spf.Q_MZ] = mz
     inputs_ok = yaw_ok and ay_ok and steer_ok and rear_ok and speed_ok
     st[S_SS_INPUTS_OK] = 1.0 if inputs_ok else 0.0
     out[Out.V_X] = u
@@ -403,6 +422,9 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     ec[EC_FORCE_CUTOFF] = cfg.friction.bound_force_cutoff_hz
     # The floor is the peaked tyre's (``models.mu_floor``); the paper model stays eq. (3) as published.
     ec[EC_MU_FLOOR_MARGIN] = cfg.sideslip.mu_floor_margin if cfg.sideslip.model == "peaked" else 0.0
+    # Likewise the yaw moment of unequal left / right F_x: the paper's eq. (1b) has none.
+    ec[EC_MZ_DEADBAND] = cfg.sideslip.track_moment_deadband_n_m if cfg.sideslip.model == "peaked" else -1.0
+    ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
     return ec
 
 

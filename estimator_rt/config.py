@@ -328,6 +328,15 @@ class SideslipConfig:
     #: which the filter's tyre carries the axle forces the measured a_y* and F_x demand
     #: (``models.mu_floor``); 0 disables the floor. An invalid a_y gives no floor.
     mu_floor_margin: float = field(default=1.03, metadata=_range(0.0, 3.0))
+    #: With ``model: peaked``, the yaw moment of unequal left / right wheel F_x
+    #: (``single_track._track_yaw_moment``) is shrunk towards 0 by this much [N·m] before the
+    #: filter and the μ floor use it: 3× its 113 N·m rms error on the handling suite, where the
+    #: true moment stays below 150 N·m and the measured one is wheel-equilibrium noise.
+    track_moment_deadband_n_m: float = field(default=340.0, metadata=_range(0.0, 1e5))
+    #: With ``model: peaked``, a wheel that is not confident takes its confident axle neighbour's
+    #: μ̂ unless its own lower bound μ_lo or |F_x| / F_z exceeds that μ̂ by this margin: then it
+    #: is on the higher-μ side of a μ-split and takes ``mu_fixed`` (``estimator._wheel_mu``).
+    mu_split_margin: float = field(default=0.1, metadata=_range(0.0, 3.0))
     #: Which sideslip estimator runs: this particle filter, or one of the literature's
     #: (issue 7; ``sideslip_estimators.ESTIMATORS``), tuned by ``baselines``.
     estimator: Literal["particle_filter", "kinematic_kf", "ekf_linear", "ekf_pacejka", "ukf", "washout",

@@ -23,7 +23,7 @@ from .config import Config
 from .filters import friction_pf as fpf
 from .filters import sideslip_pf as spf
 from .filters.friction_pf import FrictionPF
-from .models.mu_floor import _axle_mu_floor
+from .models.mu_floor import _axle_mu_floor, _wheel_mu_scale
 from .models.params import A1, A2, MASS, WHEELBASE, vehicle_params
 from .outputs import Out, new_outputs
 from .sideslip_estimators import _baseline_inputs, make_sideslip
@@ -31,15 +31,39 @@ from .slots import N_SLOTS, InputState
 
 
 @njit(cache=True)
+def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin):
+    """μ [-] of one wheel for the peaked grip.
+
+    Its own μ̂ where confident. Else its axle neighbour's μ̂ where that is confident (a uniform
+    road), unless this wheel's own evidence, its lower bound μ_lo or its use |F_x| / F_z, exceeds
+    that μ̂ by ``margin``: then the wheel is on higher friction than its neighbour (a μ-split) and
+    takes the fixed μ, as it does with no confident neighbour.
+    """
+    if conf:
+        return mu_hat
+    if not conf_other:
+        return mu_fixed
+    use = abs(fx) / fz if fz > 0.0 else 0.0
+    if mu_lo > mu_other + margin or use > mu_other + margin:
+        return mu_fixed
+    return mu_other
+
+
+@njit(cache=True)
 def _axle_mu(ec, p, fr_est, ss_q, out):
-    """μ per axle: mean μ̂ of the axle's confident wheels, else the fixed μ; at least the margin
-    times the least μ that carries the measured forces (``models.mu_floor``), while a_y is valid."""
+    """μ per axle and per wheel. Axle: mean μ̂ of the axle's confident wheels, else the fixed μ; at
+    least the margin times the least μ that carries the measured forces (``models.mu_floor``), while
+    a_y is valid. Wheel (the peaked grip): ``_wheel_mu``, the neighbour's μ̂ unless this wheel's
+    own evidence puts it on a μ-split; the floor scales the wheels that are not confident (both if
+    both are) until the per-wheel grip carries the same force, times the margin."""
     margin = ec[cond.EC_MU_FLOOR_MARGIN]
     floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
     m_ay_l = p[MASS] * ss_q[spf.Q_AY] / p[WHEELBASE]
+    mz_l = ss_q[spf.Q_MZ] / p[WHEELBASE]
+    from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
     for axle in range(2):
         mu = ec[cond.EC_MU_FIXED]
-        if ec[cond.EC_MU_FROM_FRICTION] > 0.5:
+        if from_friction:
             total = 0.0
             n = 0
             for k in range(2 * axle, 2 * axle + 2):
@@ -48,17 +72,39 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
                     n += 1
             if n > 0:
                 mu = total / n
+        kl = 2 * axle
+        conf_l = from_friction and fr_est[kl, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        conf_r = from_friction and fr_est[kl + 1, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        mu_l = _wheel_mu(conf_l, fr_est[kl, fpf.EF_MU], fr_est[kl, fpf.EF_LOWER], ss_q[spf.Q_FX_FL + kl],
+                         ss_q[spf.Q_FZ_FL + kl], conf_r, fr_est[kl + 1, fpf.EF_MU], ec[cond.EC_MU_FIXED],
+                         ec[cond.EC_MU_SPLIT_MARGIN])
+        mu_r = _wheel_mu(conf_r, fr_est[kl + 1, fpf.EF_MU], fr_est[kl + 1, fpf.EF_LOWER],
+                         ss_q[spf.Q_FX_FL + kl + 1], ss_q[spf.Q_FZ_FL + kl + 1], conf_l,
+                         fr_est[kl, fpf.EF_MU],
+                         ec[cond.EC_MU_FIXED], ec[cond.EC_MU_SPLIT_MARGIN])
         if floor_on:
-            # Steady-state split of m a_y* over the axles, then into the wheel plane (module
-            # docstring of ``models.mu_floor``).
+            # Steady-state split of m a_y* over the axles, with the axles' lateral forces also
+            # holding the left / right F_x yaw moment (ṙ = 0 in eq. 1b with M_x), then into the
+            # wheel plane (module docstring of ``models.mu_floor``).
             delta = ss_q[spf.Q_DELTA1 + axle]
             fx = ss_q[spf.Q_FX1 + axle]
-            fy_body = m_ay_l * (p[A2] if axle == 0 else p[A1])
+            fy_body = m_ay_l * p[A2] - mz_l if axle == 0 else m_ay_l * p[A1] + mz_l
             fy = (fy_body - fx * math.sin(delta)) / math.cos(delta)
-            floor = margin * _axle_mu_floor(fy, fx, ss_q[spf.Q_FZ_FL + 2 * axle],
-                                            ss_q[spf.Q_FZ_FL + 2 * axle + 1], p)
+            fz_l = ss_q[spf.Q_FZ_FL + kl]
+            fz_r = ss_q[spf.Q_FZ_FL + kl + 1]
+            floor = margin * _axle_mu_floor(fy, fx, fz_l, fz_r, p)
             if floor > mu:
                 mu = floor
+            raise_l = not conf_l or conf_r
+            raise_r = not conf_r or conf_l
+            fx_l = ss_q[spf.Q_FX_FL + kl]
+            fx_r = ss_q[spf.Q_FX_FL + kl + 1]
+            scale = margin * _wheel_mu_scale(fy, fz_l, fz_r, fx_l, fx_r, mu_l, mu_r, raise_l, raise_r, p)
+            if scale > 1.0:
+                mu_l = mu_l * scale if raise_l else mu_l
+                mu_r = mu_r * scale if raise_r else mu_r
+        ss_q[spf.Q_MU_FL + kl] = mu_l
+        ss_q[spf.Q_MU_FL + kl + 1] = mu_r
         if axle == 0:
             ss_q[spf.Q_MU1] = mu
             out[Out.MU_FRONT_USED] = mu

@@ -120,14 +120,49 @@ def mf_shape_f32(alpha, p, mu=1.0):
     return sin_f32(c * atan_f32(bx - e * (bx - atan_f32(bx))))
 
 
-def axle_grip(fz_l, fz_r, fx, mu, p):
-    """(D_left + D_right)·√(1 − (F_x / μF_z)²): the axle's eq. (48) force over its shape factor."""
-    fx_max = mu * (fz_l + fz_r)
-    if not fx_max > 0:
+def wheel_grip(fz, fx, mu, p):
+    """D(F_z, μ)·√(1 − (F_x / μF_z)²): one wheel's eq. (48) force over its shape factor."""
+    if not (fz > 0 and mu > 0):
         return 0.0
-    d = sum(max(mu * (p[P.PL_A1] * fz + p[P.PL_A2]) / p[P.PL_MU_N] * fz, 0.0) if (fz > 0 and mu > 0) else 0.0
-            for fz in (fz_l, fz_r))
-    return d * math.sqrt(max(1.0 - (fx / fx_max) ** 2, 0.0))
+    d = max(mu * (p[P.PL_A1] * fz + p[P.PL_A2]) / p[P.PL_MU_N] * fz, 0.0)
+    return d * math.sqrt(max(1.0 - (fx / (mu * fz)) ** 2, 0.0))
+
+
+def axle_grip(fz_l, fz_r, fx, mu, p):
+    """Both wheels' grip on one μ with F_x split by load: the axle's friction ellipse."""
+    fz = fz_l + fz_r
+    share = fz_l / fz if fz > 0 else 0.5
+    return wheel_grip(fz_l, fx * share, mu, p) + wheel_grip(fz_r, fx * (1 - share), mu, p)
+
+
+def wheel_mu_scale(fy, fz, fx, mu, raised, p):
+    """Least s with Σ wheel_grip(F_z,i, F_x,i, s_i μ_i) ≥ |F_y|, s_i = s on the raised wheels, else 1,
+    by plain bisection on [0, 100]; 0 where F_y or F_x is not finite or no raised wheel has grip."""
+    if not all(math.isfinite(f) for f in (fy, *fx)):
+        return 0.0
+    if not any(r and z > 0 and m > 0 for r, z, m in zip(raised, fz, mu, strict=True)):
+        return 0.0
+
+    def grip(s):
+        return sum(wheel_grip(z, f, (s if r else 1.0) * m, p)
+                   for z, f, m, r in zip(fz, fx, mu, raised, strict=True))
+
+    lo, hi = 0.0, 100.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if grip(mid) >= abs(fy) else (mid, hi)
+    return hi
+
+
+def wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin):
+    """``estimator._wheel_mu``: own μ̂ if confident; else the confident neighbour's μ̂ unless
+    max(μ_lo, |F_x|/F_z) > that μ̂ + margin; else (or with no confident neighbour) the fixed μ."""
+    if conf:
+        return mu_hat
+    if not conf_other:
+        return mu_fixed
+    evidence = [v for v in (mu_lo, abs(fx) / fz if fz > 0 else 0.0) if not math.isnan(v)]
+    return mu_fixed if any(v - mu_other > margin for v in evidence) else mu_other
 
 
 def axle_mu_floor(fy, fx, fz_l, fz_r, p):
@@ -144,34 +179,65 @@ def axle_mu_floor(fy, fx, fz_l, fz_r, p):
 
 def sideslip_mu_used(mu_source, margin, q, p):
     """(μ front, μ rear) of ``estimator._axle_mu``: the source's μ, at least margin × the floor of
-    the steady-state axle forces m a_y* a2/l, m a_y* a1/l in the wheel plane; no floor if a_y is invalid."""
+    the steady-state axle forces (m a_y* a2 − M_x)/l, (m a_y* a1 + M_x)/l in the wheel plane (M_x the
+    left / right F_x yaw moment ``Q_MZ``); no floor if a_y is invalid."""
     from estimator_rt.filters import sideslip_pf as S
 
     out = []
-    for axle, (share, d, fx) in enumerate(((p[P.A2], q[S.Q_DELTA1], q[S.Q_FX1]),
-                                            (p[P.A1], q[S.Q_DELTA2], q[S.Q_FX2]))):
+    mz = q[S.Q_MZ]
+    for axle, (share, sign, d, fx) in enumerate(((p[P.A2], -1.0, q[S.Q_DELTA1], q[S.Q_FX1]),
+                                                  (p[P.A1], 1.0, q[S.Q_DELTA2], q[S.Q_FX2]))):
         mu = mu_source[axle]
         if margin > 0 and q[S.Q_AY_OK] > 0.5:
-            fy = (p[P.MASS] * q[S.Q_AY] * share / p[P.WHEELBASE] - fx * math.sin(d)) / math.cos(d)
+            fy_body = (p[P.MASS] * q[S.Q_AY] * share + sign * mz) / p[P.WHEELBASE]
+            fy = (fy_body - fx * math.sin(d)) / math.cos(d)
             fz = q[S.Q_FZ_FL + 2 * axle:S.Q_FZ_FL + 2 * axle + 2]
             mu = max(mu, margin * axle_mu_floor(fy, fx, fz[0], fz[1], p))
         out.append(mu)
     return tuple(out)
 
 
-def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
+def sideslip_axle_fy(q, p):
+    """The floor's steady-state wheel-plane axle forces (F_y1, F_y2) of ``sideslip_mu_used``."""
+    from estimator_rt.filters import sideslip_pf as S
+
+    out = []
+    for share, sign, d, fx in ((p[P.A2], -1.0, q[S.Q_DELTA1], q[S.Q_FX1]),
+                               (p[P.A1], 1.0, q[S.Q_DELTA2], q[S.Q_FX2])):
+        fy_body = (p[P.MASS] * q[S.Q_AY] * share + sign * q[S.Q_MZ]) / p[P.WHEELBASE]
+        out.append((fy_body - fx * math.sin(d)) / math.cos(d))
+    return out
+
+
+def track_yaw_moment(fx, d1, d2, p):
+    """Σ −y_i F_x,i cos δ_i over the wheels at y_i = ±t_i/2 (y left); an axle with a NaN force gives 0."""
+    m = 0.0
+    for axle, (half, d) in enumerate(((0.5 * p[P.TRACK_F], d1), (0.5 * p[P.TRACK_R], d2))):
+        left, right = fx[2 * axle], fx[2 * axle + 1]
+        if math.isfinite(left) and math.isfinite(right):
+            m += -half * left * math.cos(d) + half * right * math.cos(d)
+    return m
+
+
+def single_track_peaked_f32(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p, mz=0.0, fxw=None, muw=None):
     """``single_track_peaked`` as the sideslip filter computes it: the atan arguments (v ± a r)/u
-    rounded to float32, slip angles and shape factors in float32 (``mf_shape_f32``), the rest float64."""
+    rounded to float32, slip angles and shape factors in float32 (``mf_shape_f32``), the rest float64;
+    ``mz`` [N·m] the yaw moment of unequal left / right F_x added to J_z ṙ; ``fxw``, ``muw`` the
+    per-wheel F_x and μ of the filter's grip (None: the axle's F_x split by load on the axle μ)."""
     a1, a2 = p[P.A1], p[P.A2]
     inv_u = 1.0 / u
     alpha1 = _f(d1) - atan_f32(_f((v + a1 * r) * inv_u))
     alpha2 = _f(d2) - atan_f32(_f((v - a2 * r) * inv_u))
-    fy1 = axle_grip(fz[0], fz[1], fx1, mu1, p) * float(mf_shape_f32(alpha1, p, mu1))
-    fy2 = axle_grip(fz[2], fz[3], fx2, mu2, p) * float(mf_shape_f32(alpha2, p, mu2))
+    if fxw is None:
+        g1, g2 = axle_grip(fz[0], fz[1], fx1, mu1, p), axle_grip(fz[2], fz[3], fx2, mu2, p)
+    else:
+        g1, g2 = (sum(wheel_grip(fz[k], fxw[k], muw[k], p) for k in ks) for ks in ((0, 1), (2, 3)))
+    fy1 = g1 * float(mf_shape_f32(alpha1, p, mu1))
+    fy2 = g2 * float(mf_shape_f32(alpha2, p, mu2))
     lat1 = fx1 * math.sin(d1) + fy1 * math.cos(d1)
     lat2 = fx2 * math.sin(d2) + fy2 * math.cos(d2)
     a_y = (lat1 + lat2) / p[P.MASS]
-    return a_y - u * r, (lat1 * a1 - lat2 * a2) / p[P.J_Z], a_y
+    return a_y - u * r, (lat1 * a1 - lat2 * a2 + mz) / p[P.J_Z], a_y
 
 
 def single_track_peaked(v, r, u, d1, d2, fx1, fx2, mu1, mu2, fz, p):
@@ -424,13 +490,15 @@ def sideslip_step(x, log_w, gen, p, c, q, est):
     u = q[S.Q_U]
     args = (u, q[S.Q_DELTA1], q[S.Q_DELTA2], q[S.Q_FX1], q[S.Q_FX2], q[S.Q_MU1], q[S.Q_MU2])
     fz = [q[S.Q_FZ_FL + k] for k in range(4)]
+    fxw = [q[S.Q_FX_FL + k] for k in range(4)]
+    muw = [q[S.Q_MU_FL + k] for k in range(4)]
     peaked = c[S.C_MODEL] > 0.5
     zv = [gen.normal() for _ in range(n)]
     zr = [gen.normal() for _ in range(n)]
     loglik = []
     for i in range(n):
         if peaked:
-            vd, rd, _ = single_track_peaked_f32(x[i][0], x[i][1], *args, fz, p)
+            vd, rd, _ = single_track_peaked_f32(x[i][0], x[i][1], *args, fz, p, q[S.Q_MZ], fxw, muw)
             v, r = x[i][0] + q[S.Q_DT] * vd, x[i][1] + q[S.Q_DT] * rd
         else:
             v, r = euler_step(x[i][0], x[i][1], *args, q[S.Q_DT], p, q[S.Q_K1], q[S.Q_K2])
@@ -438,7 +506,7 @@ def sideslip_step(x, log_w, gen, p, c, q, est):
         r += c[S.C_PROC_R] * zr[i]
         x[i] = [v, r]
         if peaked:
-            ay = single_track_peaked_f32(v, r, *args, fz, p)[2]
+            ay = single_track_peaked_f32(v, r, *args, fz, p, 0.0, fxw, muw)[2]
         else:
             ay = single_track(v, r, *args, p, q[S.Q_K1], q[S.Q_K2])[2]
         e = np.array([q[S.Q_AY] - ay, q[S.Q_R] - r])

@@ -12,10 +12,10 @@ import pytest
 
 from estimator_rt import conditioning as cond
 from estimator_rt.config import load_config
-from estimator_rt.estimator import Estimator
+from estimator_rt.estimator import Estimator, _wheel_mu
 from estimator_rt.filters import sideslip_pf as spf
 from estimator_rt.models import single_track
-from estimator_rt.models.params import ROLL_GRADIENT, vehicle_params
+from estimator_rt.models.params import R_S, ROLL_GRADIENT, TRACK_R, vehicle_params
 from estimator_rt.models.pitch import pitch_corrected_ax
 from estimator_rt.models.roll import _ay_star, _roll_gain_measured
 from estimator_rt.models.wheel_loads import _wheel_loads
@@ -374,6 +374,14 @@ def test_mu_floor_lifts_a_too_low_mu_to_what_the_measured_forces_need():
     assert out[-1, Out.MU_REAR_USED] == pytest.approx(want[1], rel=1e-12)
     assert est.sideslip.q[spf.Q_MU1] == out[-1, Out.MU_FRONT_USED]
     assert est.sideslip.q[spf.Q_MU2] == out[-1, Out.MU_REAR_USED]
+    # Per wheel (the peaked grip): no wheel is confident, so both of an axle scale together.
+    q, m = est.sideslip.q, cfg.sideslip.mu_floor_margin
+    for axle, fy in enumerate(naive.sideslip_axle_fy(q, PV)):
+        ks = (2 * axle, 2 * axle + 1)
+        s = naive.wheel_mu_scale(fy, [q[spf.Q_FZ_FL + k] for k in ks], [q[spf.Q_FX_FL + k] for k in ks],
+                                 (0.1, 0.1), (True, True), PV)
+        for k in ks:
+            assert q[spf.Q_MU_FL + k] == pytest.approx(0.1 * max(m * s, 1.0), rel=1e-9)
 
 
 def test_invalid_a_y_gives_no_floor():
@@ -393,3 +401,91 @@ def test_no_floor_when_off_or_for_the_paper_model(changes):
     est = Estimator(_floor_cfg(**changes), TIMEOUTS, ALL)
     out = _run(est, n=600)
     assert np.all(out[:, Out.MU_FRONT_USED] == 0.1) and np.all(out[:, Out.MU_REAR_USED] == 0.1)
+
+
+def _brake_right(state, t, k):
+    """Right wheels braked (front 600 N·m, rear 300 N·m), left ones free: a right-yawing moment."""
+    state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = [0.0, 600.0, 0.0, 300.0]
+
+
+def _track_moment_expected(est, deadband):
+    st = est._st
+    m = naive.track_yaw_moment(st[cond.S_FX:cond.S_FX + 4], st[cond.S_DELTA1], st[cond.S_DELTA2], PV)
+    return math.copysign(max(abs(m) - deadband, 0.0), m)
+
+
+def test_left_right_brake_forces_give_the_sideslip_filter_a_right_yawing_moment():
+    est = Estimator(_DEFAULT, TIMEOUTS, ALL)
+    _run(est, n=300, mutate=_brake_right)
+    mz = est.sideslip.q[spf.Q_MZ]
+    deadband = _DEFAULT.sideslip.track_moment_deadband_n_m
+    assert mz == pytest.approx(_track_moment_expected(est, deadband), rel=1e-12)
+    # F_x ≈ −T_b / r_s on the right (rolling resistance differs by 2 % with the cornering loads):
+    # −((t/2)(600 + 300)/r_s − dead band), right-yawing.
+    assert mz == pytest.approx(-(0.5 * 1.616 * 900.0 / PV[R_S] - deadband), rel=0.03)
+
+
+def test_an_axle_with_an_unknown_wheel_force_adds_no_moment():
+    est = Estimator(_DEFAULT, TIMEOUTS, ALL)
+
+    def fl_speed_lost(state, t, k):
+        _brake_right(state, t, k)
+        state.value[Slot.WHEEL_SPEED_FL] = math.nan
+
+    _run(est, n=300, mutate=fl_speed_lost)
+    assert math.isnan(est._st[cond.S_FX])
+    deadband = _DEFAULT.sideslip.track_moment_deadband_n_m
+    rear_only = -0.5 * PV[TRACK_R] * (est._st[cond.S_FX + 3] - est._st[cond.S_FX + 2])
+    assert est.sideslip.q[spf.Q_MZ] == pytest.approx(-(abs(rear_only) - deadband), rel=1e-12)
+
+
+@pytest.mark.parametrize("changes, want", [({"model": "paper"}, 0.0),
+                                           ({"track_moment_deadband_n_m": 1e5}, 0.0),
+                                           ({"track_moment_deadband_n_m": 0.0}, None)])
+def test_track_moment_dead_band_and_paper_model(changes, want):
+    cfg = dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(_DEFAULT.sideslip, **changes))
+    est = Estimator(cfg, TIMEOUTS, ALL)
+    _run(est, n=300, mutate=_brake_right)
+    if want is None:
+        want = _track_moment_expected(est, 0.0)
+        assert want < -1000.0
+    assert est.sideslip.q[spf.Q_MZ] == pytest.approx(want, rel=1e-12, abs=0.0)
+
+
+def test_wheel_mu_tells_a_mu_split_from_a_uniform_road():
+    mu_fixed, margin, fz = 1.0, 0.1, 4000.0
+    # Uniform road: the neighbour's μ̂ 0.5 holds for a wheel whose evidence stays below it.
+    assert _wheel_mu(False, 0.3, 0.4, -0.5 * fz, fz, True, 0.5, mu_fixed, margin) == 0.5
+    # μ-split: this wheel's μ_lo or |F_x| / F_z beyond 0.5 + margin disproves the neighbour's road.
+    assert _wheel_mu(False, 0.3, 0.7, 0.0, fz, True, 0.5, mu_fixed, margin) == mu_fixed
+    assert _wheel_mu(False, 0.3, 0.0, -0.8 * fz, fz, True, 0.5, mu_fixed, margin) == mu_fixed
+    # Own μ̂ when confident; the fixed μ with no confident neighbour.
+    assert _wheel_mu(True, 0.3, 0.7, -0.8 * fz, fz, True, 0.5, mu_fixed, margin) == 0.3
+    assert _wheel_mu(False, 0.3, 0.0, 0.0, fz, False, 0.5, mu_fixed, margin) == mu_fixed
+    # Bad inputs: an unknown bound or an unloaded wheel gives no evidence, no crash.
+    assert _wheel_mu(False, 0.3, math.nan, 0.0, fz, True, 0.5, mu_fixed, margin) == 0.5
+    assert _wheel_mu(False, 0.3, 0.0, -3000.0, 0.0, True, 0.5, mu_fixed, margin) == 0.5
+    assert _wheel_mu(False, 0.3, 0.0, -3000.0, math.nan, True, 0.5, mu_fixed, margin) == 0.5
+    for conf in (False, True):
+        for conf_other in (False, True):
+            for mu_lo in (math.nan, 0.0, 0.55, 0.65, 1.2):
+                for fx in (0.0, -1000.0, -2500.0, 3000.0):
+                    for mu_other in (0.2, 0.5, 1.0):
+                        args = (conf, 0.3, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin)
+                        assert _wheel_mu(*args) == naive.wheel_mu(*args)
+
+
+def test_mu_floor_takes_the_track_moment_into_the_axle_split():
+    """μ-split braking: the axles' lateral forces hold the brakes' yaw moment, F_y1 = (m a_y* a2 −
+    M_x)/l, F_y2 = (m a_y* a1 + M_x)/l, and the floor asks μ to carry them."""
+    cfg = _floor_cfg()
+    est = Estimator(cfg, TIMEOUTS, ALL)
+    out = _run(est, n=600, mutate=_brake_right)
+    q = est.sideslip.q
+    assert q[spf.Q_MZ] < -1000.0
+    want = naive.sideslip_mu_used((0.1, 0.1), cfg.sideslip.mu_floor_margin, q, PV)
+    without = q.copy()
+    without[spf.Q_MZ] = 0.0
+    assert want[0] > naive.sideslip_mu_used((0.1, 0.1), cfg.sideslip.mu_floor_margin, without, PV)[0]
+    assert out[-1, Out.MU_FRONT_USED] == pytest.approx(want[0], rel=1e-12)
+    assert out[-1, Out.MU_REAR_USED] == pytest.approx(want[1], rel=1e-12)

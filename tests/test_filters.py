@@ -105,7 +105,7 @@ def test_sideslip_step_matches_twin(resampling, model):
     v, r, ay = _steady_state(15.0, 0.03)
     args = dict(u_m_s=15.0, delta1_rad=0.03, delta2_rad=0.0, fx1_n=100.0, fx2_n=-50.0, mu1=1.0, mu2=0.9,
                 a_y_star_m_s2=ay + 0.2, yaw_rate_rad_s=r - 0.01, dt_s=DT, k1=1.1, k2=0.9,
-                fz_n=np.array([4200.0, 6900.0, 3600.0, 5800.0]))
+                fz_n=np.array([4200.0, 6900.0, 3600.0, 5800.0]), mz_n_m=-2500.0)
     pf.step(**args)  # initialises
     for k in range(6):
         if k % 2:

@@ -11,7 +11,7 @@ from estimator_rt.models import longitudinal_speed as ls
 from estimator_rt.models import params as P
 from estimator_rt.models.pitch import pitch_corrected_ax
 from estimator_rt.models.roll import _body_mode_step, _roll_gain_measured, roll_corrected_ay
-from estimator_rt.models.single_track import derivatives, euler_step
+from estimator_rt.models.single_track import derivatives, euler_step, track_yaw_moment
 from estimator_rt.models.tyre_linear import saturating_linear_fy
 from estimator_rt.models.tyre_tmsimple import peak_force_n, tmsimple_fx
 from estimator_rt.models.wheel_equilibrium import wheel_force_n
@@ -80,6 +80,43 @@ def test_single_track_matches_twin():
                                    rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(euler_step(*args, 0.004, PV, *k), naive.euler_step(*args, 0.004, PV, *k),
                                    rtol=1e-12)
+
+
+def test_track_yaw_moment_matches_twin_and_drops_an_axle_with_an_unknown_force():
+    for _ in range(200):
+        fx = RNG.uniform(-8e3, 3e3, 4)
+        d1, d2 = RNG.uniform(-0.5, 0.5), RNG.uniform(-0.1, 0.1)
+        assert track_yaw_moment(fx, d1, d2, PV) == pytest.approx(naive.track_yaw_moment(fx, d1, d2, PV),
+                                                                 rel=1e-12, abs=1e-9)
+    fx = np.array([math.nan, -3000.0, -1000.0, -2000.0])
+    assert track_yaw_moment(fx, 0.0, 0.0, PV) == pytest.approx(-0.5 * PV[P.TRACK_R] * 1000.0, rel=1e-12)
+    assert track_yaw_moment(np.array([-500.0, -500.0, -800.0, -800.0]), 0.1, 0.0, PV) == 0.0
+
+
+def test_track_yaw_moment_is_what_the_simulated_car_yaws_by_on_a_mu_split(tmp_path):
+    """On the simulator's truth (μ-split braking, left wheels on μ = 0.3), J_z ṙ minus the axle
+    sums of eq. (1b) is the track moment: the right wheels brake harder and the car yaws right."""
+    from estimator_rt.offline import read_csv
+    from estimator_rt.sim import simulate
+
+    sim = simulate("braking_mu_split", VehicleConfig(), tmp_path, seed=0, noise=False)
+    t = read_csv(sim.truth_path)
+    fx = np.stack([t[f"f_x_{w}_n"] for w in ("fl", "fr", "rl", "rr")])
+    fy = np.stack([t[f"f_y_{w}_n"] for w in ("fl", "fr", "rl", "rr")])
+    d1 = t["steering_wheel_angle_rad"] / PV[P.STEERING_RATIO]
+    d2 = t["rear_wheel_angle_rad"]
+    body1 = (fx[0] + fx[1]) * np.sin(d1) + (fy[0] + fy[1]) * np.cos(d1)
+    body2 = (fx[2] + fx[3]) * np.sin(d2) + (fy[2] + fy[3]) * np.cos(d2)
+    yaw_rest = PV[P.J_Z] * np.gradient(t["yaw_rate_rad_s"], t["t_s"]) - (PV[P.A1] * body1 - PV[P.A2] * body2)
+    mz = np.array([track_yaw_moment(fx[:, k], d1[k], d2[k], PV) for k in range(t["t_s"].size)])
+    braking = (t["brake_torque_fr_n_m"] > 500.0) & (t["v_x_m_s"] > 2.0)
+    assert braking.sum() > 200
+    # The right wheels brake harder: a right-yawing (negative) moment, and the car yaws right.
+    assert np.all(mz[braking] < 0.0) and np.median(mz[braking]) < -3000.0
+    assert np.mean(t["yaw_rate_rad_s"][braking]) < -0.05
+    slope = np.dot(mz[braking], yaw_rest[braking]) / np.dot(mz[braking], mz[braking])
+    assert slope == pytest.approx(1.0, abs=0.03)
+    assert np.sqrt(np.mean((yaw_rest - mz)[braking] ** 2)) < 0.05 * np.sqrt(np.mean(mz[braking] ** 2))
 
 
 def test_single_track_steady_state_matches_linear_bicycle():

@@ -48,3 +48,20 @@ def test_floor_grows_with_both_forces():
     floors = [axle_mu_floor(f, -2000.0, 4000.0, 4000.0, PV) for f in fy]
     assert np.all(np.diff(floors) > 0.0)
     assert axle_mu_floor(5000.0, -3000.0, 4000.0, 4000.0, PV) > axle_mu_floor(5000.0, 0.0, 4000.0, 4000.0, PV)
+
+
+def test_wheel_mu_scale_matches_its_twin_and_carries_the_force():
+    from estimator_rt.models.mu_floor import _wheel_mu_scale
+    fz, fx = (3500.0, 4500.0), (-900.0, -3400.0)
+    for fy in (1000.0, 4000.0, -6000.0):
+        for mu, raised in (((0.3, 1.0), (False, True)), ((0.5, 0.5), (True, True)),
+                           ((0.3, 0.9), (True, False))):
+            got = _wheel_mu_scale(fy, *fz, *fx, *mu, *raised, PV)
+            want = naive.wheel_mu_scale(fy, fz, fx, mu, raised, PV)
+            assert got == pytest.approx(want, rel=1e-9), (fy, mu, raised)
+            if got > 0:
+                grip = sum(naive.wheel_grip(z, f, (got if r else 1.0) * m, PV)
+                           for z, f, m, r in zip(fz, fx, mu, raised, strict=True))
+                assert grip >= abs(fy) * (1 - 1e-9)
+    assert _wheel_mu_scale(math.nan, *fz, *fx, 0.3, 1.0, True, True, PV) == 0.0
+    assert _wheel_mu_scale(1000.0, *fz, *fx, 0.3, 1.0, False, False, PV) == 0.0

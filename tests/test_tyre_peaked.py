@@ -136,3 +136,22 @@ def test_load_transfer_costs_axle_grip_and_longitudinal_force_uses_it_up():
 def test_lifted_wheel_or_bad_input_gives_no_force(fz, mu):
     assert mf_lateral_fy(0.05, fz, mu, PV) == 0.0
     assert axle_lateral_fy(0.05, fz, fz, 0.0, mu, PV) == 0.0
+
+
+def test_per_wheel_grip_on_a_mu_split_is_below_the_axle_ellipse():
+    from estimator_rt.models.tyre_peaked import _axle_grip
+    fz_l, fz_r = 3800.0, 4200.0
+    # Load-split F_x on one μ: the axle's friction ellipse exactly.
+    fx = -3000.0
+    share = fz_l / (fz_l + fz_r)
+    assert _axle_grip(fz_l, fz_r, fx * share, fx * (1 - share), 0.8, 0.8, PV) == pytest.approx(
+        naive.axle_grip(fz_l, fz_r, fx, 0.8, PV), rel=1e-12)
+    # μ-split braking: the right wheel near its limit has little lateral grip left; one axle μ
+    # on the total F_x would hide that.
+    fxl, fxr = -0.28 * fz_l, -0.85 * fz_r
+    per_wheel = _axle_grip(fz_l, fz_r, fxl, fxr, 0.3, 1.0, PV)
+    want = naive.wheel_grip(fz_l, fxl, 0.3, PV) + naive.wheel_grip(fz_r, fxr, 1.0, PV)
+    assert per_wheel == pytest.approx(want, rel=1e-12)
+    assert per_wheel < 0.6 * naive.axle_grip(fz_l, fz_r, fxl + fxr, 1.0, PV)
+    one = _axle_grip(fz_l, fz_r, fxl, fxr, 0.3, math.nan, PV)
+    assert one == pytest.approx(naive.wheel_grip(fz_l, fxl, 0.3, PV), rel=1e-12)

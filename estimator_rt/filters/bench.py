@@ -36,6 +36,7 @@ def cornering_q(cfg: Config) -> np.ndarray:
     q[spf.Q_U] = 15.0
     q[spf.Q_DELTA1] = 0.03
     q[spf.Q_MU1] = q[spf.Q_MU2] = 1.0
+    q[spf.Q_MU_FL:spf.Q_MU_FL + 4] = 1.0
     q[spf.Q_AY] = 2.5
     q[spf.Q_R] = 0.17
     q[spf.Q_AY_OK] = q[spf.Q_R_OK] = 1.0

@@ -18,7 +18,10 @@ One ``step``:
    when the ESS falls below n/2.
 
 ``model`` picks the tyre in f and h: ``paper`` is eq. (3) (optionally load-scaled by k1, k2);
-``peaked`` is ``models.tyre_peaked`` on the wheel loads ``Q_FZ_FL``..``Q_FZ_RR`` (issue #8).
+``peaked`` is ``models.tyre_peaked`` on the wheel loads ``Q_FZ_FL``..``Q_FZ_RR`` (issue #8), and
+adds to eq. (1b) the yaw moment ``Q_MZ`` of unequal left / right longitudinal wheel forces
+(``single_track._track_yaw_moment``), one number per step for all particles. ``paper`` keeps
+eq. (1b) as published, without it.
 
 Speed (issue #5): the particles are stored as rows (``x[V_Y]``, ``x[R]``), every per-particle loop
 is free of calls LLVM cannot see through (the atan / sin / exp of ``models.vecmath``, no random
@@ -83,7 +86,10 @@ Q_DT = 11  #: [s] step length
 Q_K1 = 12  #: [-] front axle load ratio F_z1 / F_z1,0 scaling its tyre (1: the paper's static load)
 Q_K2 = 13  #: [-] rear axle load ratio
 Q_FZ_FL = 14  #: [N] wheel loads FL, FR, RL, RR (4 entries) for the peaked tyre
-N_Q = 18
+Q_MZ = 18  #: [N·m] yaw moment of the wheels' F_x beyond the axle sums (peaked model only)
+Q_FX_FL = 19  #: [N] wheel longitudinal forces FL, FR, RL, RR (4 entries) for the peaked grip
+Q_MU_FL = 23  #: [-] wheel μ FL, FR, RL, RR (4 entries) for the peaked grip
+N_Q = 27
 
 # Estimate ``est`` (written by the step).
 E_V_Y = 0  #: [m/s] v̂
@@ -165,10 +171,11 @@ def _axle_shapes_f32(s32, d1, d2, b1, b2, c, e):
 
 @njit(cache=True, error_model="numpy")
 def _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, g1, g2, b1, b2,
-                          cc, e, a1, a2, inv_mass, inv_jz, dt, pv, pr, ay, r_meas, w_ay, w_r):
-    """Steps 2–5 with the peaked tyre; the axle grips ``g1``, ``g2`` (``tyre_peaked._axle_grip``) and
-    shape factors ``b1``, ``b2`` = B/μ_i^p (``tyre_peaked._axle_shape_b``) are the step's. The slip
-    angles and shape factors (per particle two for f, two for h) are float32 loops of their own
+                          cc, e, a1, a2, inv_mass, inv_jz, dt, pv, pr, ay, r_meas, w_ay, w_r, mz):
+    """Steps 2–5 with the peaked tyre; the axle grips ``g1``, ``g2`` (``tyre_peaked._axle_grip``), the
+    shape factors ``b1``, ``b2`` = B/μ_i^p (``tyre_peaked._axle_shape_b``) and the yaw moment ``mz``
+    [N·m] of unequal left / right F_x (``Q_MZ``) are the step's. The slip angles and shape factors
+    (per particle two for f, two for h) are float32 loops of their own
     (``_axle_shapes_f32``, scratch ``s32``); the state, forces and weights stay float64."""
     n = x.shape[1]
     d1f = np.float32(d1)
@@ -187,7 +194,7 @@ def _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2
         f1 = fx1 * s1 + g1 * np.float64(s32[0, i]) * c1
         f2 = fx2 * s2 + g2 * np.float64(s32[1, i]) * c2
         v = v + dt * ((f1 + f2) * inv_mass - u * r) + pv * nz[k + i]
-        r = r + dt * ((f1 * a1 - f2 * a2) * inv_jz) + pr * nz[k + n + i]
+        r = r + dt * ((f1 * a1 - f2 * a2 + mz) * inv_jz) + pr * nz[k + n + i]
         x[V_Y, i] = v
         x[R, i] = r
         s32[0, i] = np.float32((v + a1 * r) * inv_u)
@@ -237,12 +244,13 @@ def _sideslip_step(x, log_w, w, x_tmp, s32, idx, nz, nz_ptr, nz_bits, rng, p, c,
     # Steps 2–5: predict, predicted measurement, error, log-likelihood.
     k = _reserve(rng, nz, nz_ptr, nz_bits, 2 * n)
     if c[C_MODEL] > 0.5:
-        g1 = _axle_grip(q[Q_FZ_FL], q[Q_FZ_FL + 1], fx1, mu1, p)
-        g2 = _axle_grip(q[Q_FZ_FL + 2], q[Q_FZ_FL + 3], fx2, mu2, p)
+        g1 = _axle_grip(q[Q_FZ_FL], q[Q_FZ_FL + 1], q[Q_FX_FL], q[Q_FX_FL + 1], q[Q_MU_FL], q[Q_MU_FL + 1], p)
+        g2 = _axle_grip(q[Q_FZ_FL + 2], q[Q_FZ_FL + 3], q[Q_FX_FL + 2], q[Q_FX_FL + 3], q[Q_MU_FL + 2],
+                        q[Q_MU_FL + 3], p)
         _predict_weigh_peaked(x, log_w, s32, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, g1, g2,
                               _axle_shape_b(mu1, p), _axle_shape_b(mu2, p), p[PL_C], p[PL_E], p[A1],
                               p[A2], inv_mass, inv_jz, q[Q_DT],
-                              c[C_PROC_V], c[C_PROC_R], q[Q_AY], q[Q_R], w_ay, w_r)
+                              c[C_PROC_V], c[C_PROC_R], q[Q_AY], q[Q_R], w_ay, w_r, q[Q_MZ])
     else:
         _predict_weigh_paper(x, log_w, nz, k, u, inv_u, d1, d2, s1, c1, s2, c2, fx1, fx2, p[C_Y1], p[C_Y2],
                              mu1 * p[FZ1_0], mu2 * p[FZ2_0], q[Q_K1], q[Q_K2], p[A1], p[A2], inv_mass,
@@ -396,10 +404,11 @@ class SideslipPF:
 
     def step(self, u_m_s, delta1_rad, delta2_rad, fx1_n, fx2_n, mu1, mu2, a_y_star_m_s2,
              yaw_rate_rad_s, dt_s, a_y_valid=True, yaw_rate_valid=True, k1=1.0, k2=1.0,
-             fz_n=None) -> np.ndarray:
+             fz_n=None, mz_n_m=0.0) -> np.ndarray:
         """One filter step (steps 2–7, sideslip-particle-filter-4ws §3); returns ``est``.
 
         ``fz_n`` (FL FR RL RR [N]) feeds the peaked tyre; None: the static wheel loads.
+        ``mz_n_m`` [N·m] is the peaked model's yaw moment of unequal left / right F_x (``Q_MZ``).
         """
         q = self.q
         q[Q_U] = u_m_s
@@ -409,6 +418,7 @@ class SideslipPF:
         q[Q_FX2] = fx2_n
         q[Q_MU1] = mu1
         q[Q_MU2] = mu2
+        q[Q_MU_FL:Q_MU_FL + 4] = (mu1, mu1, mu2, mu2)
         q[Q_AY] = a_y_star_m_s2
         q[Q_R] = yaw_rate_rad_s
         q[Q_AY_OK] = 1.0 if a_y_valid else 0.0
@@ -417,4 +427,11 @@ class SideslipPF:
         q[Q_K1] = k1
         q[Q_K2] = k2
         q[Q_FZ_FL:Q_FZ_FL + 4] = self._static_fz if fz_n is None else fz_n
+        # The axle F_x split by load: each wheel on the same share of its μ F_z (the axle ellipse).
+        for axle, fx in ((0, fx1_n), (1, fx2_n)):
+            fz = q[Q_FZ_FL + 2 * axle:Q_FZ_FL + 2 * axle + 2]
+            share = fz[0] / (fz[0] + fz[1]) if fz[0] + fz[1] > 0.0 else 0.5
+            q[Q_FX_FL + 2 * axle] = fx * share
+            q[Q_FX_FL + 2 * axle + 1] = fx * (1.0 - share)
+        q[Q_MZ] = mz_n_m
         return self.step_q()

@@ -7,7 +7,10 @@ measurably generates: the filter's tyre saturates below the measured a_y and β�
 Axle lateral forces from the measured a_y* (steady-state yaw moment balance about the CG,
 sideslip-particle-filter-4ws eq. 1 with ṙ = 0), in body axes,
 
-    F_y1,body = m a_y* a2 / l,   F_y2,body = m a_y* a1 / l,
+    F_y1,body = (m a_y* a2 − M_x) / l,   F_y2,body = (m a_y* a1 + M_x) / l,
+
+M_x the yaw moment of unequal left / right longitudinal wheel forces (``single_track``,
+``_track_yaw_moment``; the caller, ``estimator._axle_mu``, adds it),
 
 and in the wheel plane of a steered axle F_yi = (F_yi,body − F_xi sin δ_i) / cos δ_i (the filter's
 f writes the body force as F_x sin δ + F_y cos δ). The filter's peaked axle tyre
@@ -24,7 +27,10 @@ import math
 
 from numba import njit
 
-from .tyre_peaked import _wheel_peak
+from .tyre_peaked import _wheel_grip, _wheel_peak
+
+# Halvings of the bracket: 2^-48 of it, below float64 noise on s ~ 1.
+_BISECTIONS = 48
 
 
 @njit(cache=True, error_model="numpy")
@@ -61,3 +67,43 @@ def axle_mu_floor(fy_n: float, fx_n: float, fz_left_n: float, fz_right_n: float,
         μ floor [-]; 0 for an unloaded axle or a non-finite force.
     """
     return _axle_mu_floor(float(fy_n), float(fx_n), float(fz_left_n), float(fz_right_n), params)
+
+
+@njit(cache=True, error_model="numpy")
+def _wheel_mu_scale(fy, fz_l, fz_r, fx_l, fx_r, mu_l, mu_r, raise_l, raise_r, p):
+    """Least factor s [-] on the μ of the raised wheels with which the axle's per-wheel grip
+    (``tyre_peaked._axle_grip``) carries ``fy`` [N]; 0 (no floor) where it cannot be found.
+
+    The grip is continuous and non-decreasing in s, and Σ D1_i √((s μ_i)² − c_i²) ≥ Σ D1_i (s μ_i − |c_i|)
+    (c_i = F_x,i / F_z,i) bounds the root from above, so a fixed bisection finds it (same steps,
+    same result: deterministic).
+    """
+    if not (math.isfinite(fy) and math.isfinite(fx_l) and math.isfinite(fx_r)):
+        return 0.0
+    target = abs(fy)
+    fixed = 0.0 if raise_l else _wheel_grip(fz_l, fx_l, mu_l, p)
+    fixed += 0.0 if raise_r else _wheel_grip(fz_r, fx_r, mu_r, p)
+    slope = 0.0
+    slack = 0.0
+    if raise_l and fz_l > 0.0 and mu_l > 0.0:
+        d = _wheel_peak(fz_l, 1.0, p)
+        slope += d * mu_l
+        slack += d * abs(fx_l) / fz_l
+    if raise_r and fz_r > 0.0 and mu_r > 0.0:
+        d = _wheel_peak(fz_r, 1.0, p)
+        slope += d * mu_r
+        slack += d * abs(fx_r) / fz_r
+    if not slope > 0.0:
+        return 0.0
+    lo = 0.0
+    hi = (target + slack) / slope
+    for _ in range(_BISECTIONS):
+        s = 0.5 * (lo + hi)
+        g = fixed
+        g += _wheel_grip(fz_l, fx_l, s * mu_l, p) if raise_l else 0.0
+        g += _wheel_grip(fz_r, fx_r, s * mu_r, p) if raise_r else 0.0
+        if g >= target:
+            hi = s
+        else:
+            lo = s
+    return hi

@@ -16,13 +16,22 @@ minimum speed, where β is undefined.
 
 The ``_peaked`` variants replace eq. (3) by ``tyre_peaked``: per-wheel magic-formula tyres on
 the wheel loads F_z,FL..RR (thesis eq. 49) with the friction ellipse on F_xi (issue #8).
+
+The axle sums of eq. (1b) lose the yaw moment of unequal left and right longitudinal forces
+(μ-split braking, ABS / TCS, ESC brake interventions). ``_track_yaw_moment`` gives it from the
+wheel forces F_x,FL..RR (wheel frame) for the peaked model to add to J_z ṙ (issue #8 item 5):
+
+    M_x = (t1/2) cos δ1 (F_x,FR − F_x,FL) + (t2/2) cos δ2 (F_x,RR − F_x,RL)
+
+the −y_i F_x,i cos δ_i of a wheel at y_i = ±t_i/2 (ISO 8855, y left); the x_i F_x,i sin δ_i part
+is in eq. (1b) already.
 """
 
 import math
 
 from numba import njit
 
-from .params import A1, A2, C_Y1, C_Y2, FZ1_0, FZ2_0, J_Z, MASS
+from .params import A1, A2, C_Y1, C_Y2, FZ1_0, FZ2_0, J_Z, MASS, TRACK_F, TRACK_R
 from .tyre_linear import _saturating_linear
 from .tyre_peaked import _axle_lateral
 from .vecmath import _atan
@@ -36,6 +45,41 @@ N_STATE = 2
 def _slip_angles(v, r, inv_u, delta1, delta2, a1, a2):
     """Axle slip angles (α1, α2) [rad], eq. (2), given 1/u; branch-free atan so loops vectorise."""
     return delta1 - _atan((v + a1 * r) * inv_u), delta2 - _atan((v - a2 * r) * inv_u)
+
+
+@njit(cache=True)
+def _track_yaw_moment(fx_fl, fx_fr, fx_rl, fx_rr, delta1, delta2, p):
+    """Yaw moment [N·m] of the wheels' longitudinal forces about the CG beyond the axle sums.
+
+    Parameters
+    ----------
+    fx_fl, fx_fr, fx_rl, fx_rr : float
+        Longitudinal tyre forces in the wheel frame [N] (friction-particle-filter eq. 4); NaN
+        where unknown.
+    delta1, delta2 : float
+        Front and rear road-wheel angles [rad].
+    p : ndarray, shape (N_PARAMS,)
+        Vehicle parameters (``TRACK_F``, ``TRACK_R``).
+
+    Returns
+    -------
+    float
+        M_x of the module docstring, positive counter-clockwise from above. An axle with an
+        unknown wheel force adds nothing: its other wheel alone would read as a full left/right
+        difference.
+    """
+    m = 0.0
+    if math.isfinite(fx_fl) and math.isfinite(fx_fr):
+        m += 0.5 * p[TRACK_F] * math.cos(delta1) * (fx_fr - fx_fl)
+    if math.isfinite(fx_rl) and math.isfinite(fx_rr):
+        m += 0.5 * p[TRACK_R] * math.cos(delta2) * (fx_rr - fx_rl)
+    return m
+
+
+def track_yaw_moment(fx_n, delta1_rad, delta2_rad, params):
+    """M_x [N·m] of ``_track_yaw_moment`` for the wheel forces ``fx_n`` (FL FR RL RR [N])."""
+    return _track_yaw_moment(float(fx_n[0]), float(fx_n[1]), float(fx_n[2]), float(fx_n[3]),
+                             float(delta1_rad), float(delta2_rad), params)
 
 
 @njit(cache=True, error_model="numpy")

@@ -80,20 +80,27 @@ def _mf_shape_f32(alpha, b, c, e):
 
 
 @njit(cache=True, error_model="numpy")
-def _axle_grip(fz_left, fz_right, fx, mu, p):
-    """The axle's lateral force over its shape factor [N]: (D_left + D_right) · ellipse factor.
-
-    Depends on the loads, F_x and μ only, so a filter step computes it once for all particles.
-    """
-    d = _wheel_peak(fz_left, mu, p) + _wheel_peak(fz_right, mu, p)
-    fx_max = mu * (fz_left + fz_right)
-    if not fx_max > 0.0:
+def _wheel_grip(fz, fx, mu, p):
+    """One wheel's lateral force over its shape factor [N]: D(F_z, μ) · √(1 − (F_x / (μ F_z))²)."""
+    d = _wheel_peak(fz, mu, p)
+    if not d > 0.0:
         return 0.0
-    use = fx / fx_max
+    use = fx / (mu * fz)
     rest = 1.0 - use * use
-    if rest <= 0.0:
+    if not rest > 0.0:
         return 0.0
     return d * math.sqrt(rest)
+
+
+@njit(cache=True, error_model="numpy")
+def _axle_grip(fz_left, fz_right, fx_left, fx_right, mu_left, mu_right, p):
+    """The axle's lateral force over its shape factor [N]: Σ over its wheels of D_i · ellipse_i.
+
+    Each wheel's friction ellipse holds its own F_x on its own μ (a μ-split brakes one wheel at
+    its limit while the other has grip to spare). Depends on the loads, F_x and μ only, so a
+    filter step computes it once for all particles.
+    """
+    return _wheel_grip(fz_left, fx_left, mu_left, p) + _wheel_grip(fz_right, fx_right, mu_right, p)
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,7 +110,11 @@ def _mf_lateral(alpha, fz, mu, p):
 
 @njit(cache=True, error_model="numpy")
 def _axle_lateral(alpha, fz_left, fz_right, fx, mu, p):
-    return _axle_grip(fz_left, fz_right, fx, mu, p) * _mf_shape(alpha, _axle_shape_b(mu, p), p[PL_C], p[PL_E])
+    # F_x split by load: both wheels use the same share of μ F_z, i.e. the axle's friction ellipse.
+    fz = fz_left + fz_right
+    share = fz_left / fz if fz > 0.0 else 0.5
+    g = _axle_grip(fz_left, fz_right, fx * share, fx * (1.0 - share), mu, mu, p)
+    return g * _mf_shape(alpha, _axle_shape_b(mu, p), p[PL_C], p[PL_E])
 
 
 def mf_lateral_fy(alpha_rad: float, fz_n: float, mu: float, params) -> float:
