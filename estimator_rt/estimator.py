@@ -37,7 +37,10 @@ def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margi
     Its own μ̂ where confident. Else its axle neighbour's μ̂ where that is confident (a uniform
     road), unless this wheel's own evidence, its lower bound μ_lo or its use |F_x| / F_z, exceeds
     that μ̂ by ``margin``: then the wheel is on higher friction than its neighbour (a μ-split) and
-    takes the fixed μ, as it does with no confident neighbour.
+    takes the fixed μ, as it does with no confident neighbour. ``fx`` is the wheel's share of the
+    axle F_x (split by load, as the grip gets it), so the use test sees the axle's average use: an
+    axle using more than its confident wheel's μ̂ allows has its other wheel on higher friction;
+    only μ_lo tells the two wheels apart within an axle.
     """
     if conf:
         return mu_hat
