@@ -158,7 +158,13 @@ def test_reads_a_real_cars_candump_log_with_remote_extended_and_error_frames(tmp
         (0x1A0, False, False, bytes.fromhex("0011223344556677")),
         (0x12345678, True, False, b"\xde\xad\xbe\xef"),
         (0x7DF, False, True, b""), (0x0C4, False, False, b"\x01")]
-    assert received[-1].timestamp - received[0].timestamp == pytest.approx(0.04, abs=0.01)
+    # Paced like the log (the skipped error frame keeps its slot), checked per frame as the other
+    # pace tests do: never early, the typical frame on time. One host stall on this VM (tens of
+    # ms, README "Tests", the timing-budget run) makes one frame late, not the pace wrong.
+    arrival = np.array([m.timestamp for m in received])
+    lateness = (arrival - arrival[0]) - np.array([0.0, 0.01, 0.02, 0.04])
+    assert lateness.min() > -1e-3, f"a frame went out {-lateness.min() * 1e3:.1f} ms early"
+    assert np.median(lateness) < 0.01, f"median lateness {np.median(lateness) * 1e3:.1f} ms"
 
 
 def test_reads_asc_logs(tmp_path, channel):
