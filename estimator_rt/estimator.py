@@ -64,27 +64,31 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
     m_ay_l = p[MASS] * ss_q[spf.Q_AY] / p[WHEELBASE]
     mz_l = ss_q[spf.Q_MZ] / p[WHEELBASE]
     from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
+    mu_fixed = ec[cond.EC_MU_FIXED]
+    split_margin = ec[cond.EC_MU_SPLIT_MARGIN]
     for axle in range(2):
-        mu = ec[cond.EC_MU_FIXED]
-        if from_friction:
-            total = 0.0
-            n = 0
-            for k in range(2 * axle, 2 * axle + 2):
-                if fr_est[k, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]:
-                    total += fr_est[k, fpf.EF_MU]
-                    n += 1
-            if n > 0:
-                mu = total / n
         kl = 2 * axle
+        kr = kl + 1
         conf_l = from_friction and fr_est[kl, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
-        conf_r = from_friction and fr_est[kl + 1, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
-        mu_l = _wheel_mu(conf_l, fr_est[kl, fpf.EF_MU], fr_est[kl, fpf.EF_LOWER], ss_q[spf.Q_FX_FL + kl],
-                         ss_q[spf.Q_FZ_FL + kl], conf_r, fr_est[kl + 1, fpf.EF_MU], ec[cond.EC_MU_FIXED],
-                         ec[cond.EC_MU_SPLIT_MARGIN])
-        mu_r = _wheel_mu(conf_r, fr_est[kl + 1, fpf.EF_MU], fr_est[kl + 1, fpf.EF_LOWER],
-                         ss_q[spf.Q_FX_FL + kl + 1], ss_q[spf.Q_FZ_FL + kl + 1], conf_l,
-                         fr_est[kl, fpf.EF_MU],
-                         ec[cond.EC_MU_FIXED], ec[cond.EC_MU_SPLIT_MARGIN])
+        conf_r = from_friction and fr_est[kr, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        mu_hat_l = fr_est[kl, fpf.EF_MU]
+        mu_hat_r = fr_est[kr, fpf.EF_MU]
+        if conf_l and conf_r:
+            mu = (mu_hat_l + mu_hat_r) / 2
+        elif conf_l:
+            mu = mu_hat_l
+        elif conf_r:
+            mu = mu_hat_r
+        else:
+            mu = mu_fixed
+        fx_l = ss_q[spf.Q_FX_FL + kl]
+        fx_r = ss_q[spf.Q_FX_FL + kr]
+        fz_l = ss_q[spf.Q_FZ_FL + kl]
+        fz_r = ss_q[spf.Q_FZ_FL + kr]
+        mu_l = _wheel_mu(conf_l, mu_hat_l, fr_est[kl, fpf.EF_LOWER], fx_l, fz_l, conf_r, mu_hat_r, mu_fixed,
+                         split_margin)
+        mu_r = _wheel_mu(conf_r, mu_hat_r, fr_est[kr, fpf.EF_LOWER], fx_r, fz_r, conf_l, mu_hat_l, mu_fixed,
+                         split_margin)
         if floor_on:
             # Steady-state split of m a_y* over the axles, with the axles' lateral forces also
             # holding the left / right F_x yaw moment (ṙ = 0 in eq. 1b with M_x), then into the
@@ -93,21 +97,17 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
             fx = ss_q[spf.Q_FX1 + axle]
             fy_body = m_ay_l * p[A2] - mz_l if axle == 0 else m_ay_l * p[A1] + mz_l
             fy = (fy_body - fx * math.sin(delta)) / math.cos(delta)
-            fz_l = ss_q[spf.Q_FZ_FL + kl]
-            fz_r = ss_q[spf.Q_FZ_FL + kl + 1]
             floor = margin * _axle_mu_floor(fy, fx, fz_l, fz_r, p)
             if floor > mu:
                 mu = floor
             raise_l = not conf_l or conf_r
             raise_r = not conf_r or conf_l
-            fx_l = ss_q[spf.Q_FX_FL + kl]
-            fx_r = ss_q[spf.Q_FX_FL + kl + 1]
             scale = margin * _wheel_mu_scale(fy, fz_l, fz_r, fx_l, fx_r, mu_l, mu_r, raise_l, raise_r, p)
             if scale > 1.0:
                 mu_l = mu_l * scale if raise_l else mu_l
                 mu_r = mu_r * scale if raise_r else mu_r
         ss_q[spf.Q_MU_FL + kl] = mu_l
-        ss_q[spf.Q_MU_FL + kl + 1] = mu_r
+        ss_q[spf.Q_MU_FL + kr] = mu_r
         if axle == 0:
             ss_q[spf.Q_MU1] = mu
             out[Out.MU_FRONT_USED] = mu
