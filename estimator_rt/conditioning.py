@@ -299,16 +299,21 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
     else:
         hub_y1 = math.nan
         hub_y2 = math.nan
+    # Wheel slip pulls the candidate up only when it is the slowest driven wheel: with a free
+    # wheel it is the free wheels' mean, as trustworthy as when coasting.
+    all_driven = driving
     for i in range(4):
         s_d = Slot.DRIVE_TORQUE_FL + i
         st[S_W_OK + i] = valid[Slot.WHEEL_SPEED_FL + i]
         st[S_DRIVEN + i] = 1.0 if (valid[s_d] > 0.5 and values[s_d] > DRIVE_ON_N_M) else 0.0
+        if st[S_W_OK + i] > 0.5 and st[S_DRIVEN + i] < 0.5:
+            all_driven = False
     _corrected_wheel_speeds(st[S_W:S_W + 4], r, d1, d2, hub_y1, hub_y2, p, st[S_W_CG:S_W_CG + 4])
     candidate = _wheel_candidate(st[S_W_CG:S_W_CG + 4], st[S_W_OK:S_W_OK + 4],
                                  st[S_DRIVEN:S_DRIVEN + 4], braking)
     ref_ok = ec[EC_USE_REF] > 0.5 and valid[Slot.REFERENCE_SPEED] > 0.5
     u_dot = a_x_now + v_hat * r
-    u, source = _speed_update(u_prev, candidate, braking, driving, u_dot, ax_ok, dt,
+    u, source = _speed_update(u_prev, candidate, braking, all_driven, u_dot, ax_ok, dt,
                               values[Slot.REFERENCE_SPEED], ref_ok)
     st[S_U] = u
     st[S_SPEED_SOURCE] = source

@@ -123,6 +123,29 @@ def test_bound_force_is_eq4_with_its_own_lowpass(cutoff_hz):
     assert np.all(np.abs(fxb[k]) > np.abs(fx[k]) + 0.2 * abs(settled))
 
 
+def test_free_wheels_correct_the_speed_at_full_rate_while_driving():
+    """Front-wheel drive: the undriven rear wheels are as trustworthy as when coasting, so a low first
+    sample is corrected at ``A_FAST``; with every wheel driven, wheels reading high (slip) may pull u
+    up only at ``A_SLOW``."""
+    from estimator_rt.models.longitudinal_speed import A_SLOW
+
+    def low_start(state, t, k):
+        if k < 5:
+            state.value[Slot.WHEEL_SPEED_FL:Slot.WHEEL_SPEED_FL + 4] -= 0.4
+
+    out = _run(Estimator(CFG, TIMEOUTS, ALL), n=100, mutate=low_start)
+    assert out[75, Out.V_X] == pytest.approx(U, abs=0.05)  # 0.3 s; at A_SLOW 0.31 m/s would be left
+
+    def all_driven_slipping(state, t, k):
+        state.value[Slot.DRIVE_TORQUE_FL:Slot.DRIVE_TORQUE_FL + 4] = 30.0
+        if k >= 500:
+            state.value[Slot.WHEEL_SPEED_FL:Slot.WHEEL_SPEED_FL + 4] += 0.4
+
+    out = _run(Estimator(CFG, TIMEOUTS, ALL), n=600, mutate=all_driven_slipping)
+    rise = out[-1, Out.V_X] - out[499, Out.V_X]
+    assert 0.0 < rise <= A_SLOW * 100 * 0.004 + 1e-9
+
+
 def test_reference_speed_source_uses_the_esc_speed():
     cfg = dataclasses.replace(CFG, sideslip=dataclasses.replace(CFG.sideslip, speed_source="reference"))
     est = Estimator(cfg, TIMEOUTS, ALL)

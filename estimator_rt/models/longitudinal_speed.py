@@ -22,6 +22,9 @@ reference wheel is chosen by what the wheels are doing:
 The result then corrects the integral of u̇ = a_x + v r (thesis eq. 24), with the correction
 rate bounded (``A_FAST``, ``A_SLOW``): when every wheel slips the candidate falls away from the
 integral faster than ``A_SLOW`` allows, so u follows the measured a_x instead of the wheels.
+``A_SLOW`` bounds only a candidate that slip biases: the fastest braked wheel, or the slowest
+driven one when every wheel is driven. The free wheels' mean while driving is bounded by
+``A_FAST`` both ways, as when coasting.
 
 The ESC reference speed. With ``sideslip.speed_source: reference`` a valid, mapped ESC speed
 replaces this estimate outright (``_speed_update``), the wheels being the fallback. The default
@@ -40,7 +43,8 @@ from .params import TRACK_F, TRACK_R
 #: direction they can be trusted. Covers an IMU a_x bias plus road grade (each a few 0.1 m/s²).
 A_FAST = 2.0
 #: [m/s²] Largest rate in the direction that wheel slip would pull (down while braking, up while
-#: driving): slipping wheels then barely move u, an a_x bias up to this value is still removed.
+#: every wheel is driven): slipping wheels then barely move u, an a_x bias up to this value is
+#: still removed.
 A_SLOW = 0.3
 #: [s] Time constant of the correction: smooths the 0.05 km/h quantisation of ESC wheel speeds.
 TAU_S = 0.1
@@ -99,7 +103,7 @@ def _wheel_candidate(u_wheel, valid, driven, braking):
 
 
 @njit(cache=True)
-def _speed_update(u_prev, candidate, braking, driving, u_dot, u_dot_ok, dt, ref, ref_ok):
+def _speed_update(u_prev, candidate, braking, all_driven, u_dot, u_dot_ok, dt, ref, ref_ok):
     """(u [m/s], source) for this step; see the module docstring."""
     if ref_ok:
         return ref, SOURCE_REFERENCE
@@ -116,7 +120,7 @@ def _speed_update(u_prev, candidate, braking, driving, u_dot, u_dot_ok, dt, ref,
     hi = A_FAST * dt
     if braking:
         lo = -A_SLOW * dt
-    elif driving:
+    elif all_driven:
         hi = A_SLOW * dt
     e = min(max(e, lo), hi)
     return max(pred + e, 0.0), SOURCE_WHEELS
@@ -138,8 +142,11 @@ def wheel_candidate(u_wheel_m_s, valid, driven, braking: bool) -> float:
     return _wheel_candidate(u_wheel_m_s, valid, driven, bool(braking))
 
 
-def speed_update(u_prev_m_s, candidate_m_s, braking, driving, u_dot_m_s2, u_dot_ok, dt_s,
+def speed_update(u_prev_m_s, candidate_m_s, braking, all_driven, u_dot_m_s2, u_dot_ok, dt_s,
                  ref_m_s, ref_ok):
-    """One step of the speed estimate: returns (u [m/s], source code ``SOURCE_*``)."""
-    return _speed_update(float(u_prev_m_s), float(candidate_m_s), bool(braking), bool(driving),
+    """One step of the speed estimate: returns (u [m/s], source code ``SOURCE_*``).
+
+    ``all_driven``: every valid wheel carries drive torque (the candidate is the slowest).
+    """
+    return _speed_update(float(u_prev_m_s), float(candidate_m_s), bool(braking), bool(all_driven),
                          float(u_dot_m_s2), bool(u_dot_ok), float(dt_s), float(ref_m_s), bool(ref_ok))
