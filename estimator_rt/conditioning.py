@@ -148,7 +148,8 @@ S_WB_PREV = 68  #: [m/s] (4) the one before
 S_TBB = 72  #: [N·m] (4) brake torque through the bound force's low-pass
 S_TDB = 76  #: [N·m] (4) drive torque through the bound force's low-pass
 S_FXB = 80  #: [N] (4) F_x per wheel from eq. (4) on those, NaN when not available
-N_ST = 84
+S_U_LAG = 84  #: [m/s] u through the wheel speeds' low-pass (the instant of the filtered wheels)
+N_ST = 85
 
 
 @njit(cache=True)
@@ -313,20 +314,28 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                                  st[S_DRIVEN:S_DRIVEN + 4], braking)
     ref_ok = ec[EC_USE_REF] > 0.5 and valid[Slot.REFERENCE_SPEED] > 0.5
     u_dot = a_x_now + v_hat * r
-    u, source = _speed_update(u_prev, candidate, braking, all_driven, u_dot, ax_ok, dt,
+    # The wheels are low-passed: compare them with u at their instant (longitudinal_speed).
+    lag = u_prev - st[S_U_LAG] if (math.isfinite(u_prev) and math.isfinite(st[S_U_LAG])) else 0.0
+    u, source = _speed_update(u_prev, candidate, lag, braking, all_driven, u_dot, ax_ok, dt,
                               values[Slot.REFERENCE_SPEED], ref_ok)
     st[S_U] = u
+    if math.isfinite(u):
+        st[S_U_LAG] = _lowpass(st[S_U_LAG], u, dt, ec[EC_WHEEL_CUTOFF]) if math.isfinite(st[S_U_LAG]) else u
+    else:
+        st[S_U_LAG] = math.nan
+    u_lag = st[S_U_LAG]
     st[S_SPEED_SOURCE] = source
     speed_ok = source == SOURCE_WHEELS or source == SOURCE_REFERENCE
 
-    # Longitudinal slip per wheel against the hub speed in the wheel plane.
+    # Longitudinal slip per wheel against the hub speed in the wheel plane, at the instant of the
+    # low-passed wheel speed and force: u through the same low-pass.
     fr_ok = speed_ok and u >= ec[EC_MIN_SPEED_FR]
     for i in range(4):
         front = i < 2
         half_t = 0.5 * (p[TRACK_F] if front else p[TRACK_R])
         side = 1.0 if i % 2 == 0 else -1.0
         delta = d1 if front else d2
-        hub_x = u - side * r * half_t
+        hub_x = u_lag - side * r * half_t
         hub_y = v_hat + (p[A1] * r if front else -p[A2] * r)
         v_plane = hub_x * math.cos(delta) + hub_y * math.sin(delta)
         fx = st[S_FX + i]
@@ -438,6 +447,7 @@ def new_state() -> np.ndarray:
     st = np.zeros(N_ST)
     st[S_T_PREV] = np.nan
     st[S_U] = np.nan
+    st[S_U_LAG] = np.nan
     st[S_W_T:S_W_T + 4] = np.nan
     st[S_FX:S_FX + 4] = np.nan
     st[S_FXB:S_FXB + 4] = np.nan

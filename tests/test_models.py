@@ -245,6 +245,25 @@ def test_wheel_candidate_matches_twin():
         assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12)
 
 
+def test_speed_compares_low_passed_wheels_with_u_at_their_instant():
+    """Accelerating at 4 m/s² with exact wheels seen through a 5 Hz low-pass: without the lag term
+    u settles a·τ (0.13 m/s) behind the car; with it, on the car."""
+    dt, a, tau = 0.004, 4.0, 1.0 / (2.0 * math.pi * 5.0)
+    k = 1.0 - math.exp(-dt / tau)
+    errors = []
+    for with_lag in (False, True):
+        u_true, u, w_lp, u_lp = 10.0, 10.0, 10.0, 10.0
+        for _ in range(1000):
+            u_true += a * dt
+            w_lp += k * (u_true - w_lp)
+            lag = u - u_lp if with_lag else 0.0
+            u, _ = ls.speed_update(u, w_lp, False, False, a, True, dt, math.nan, False, lag)
+            u_lp += k * (u - u_lp)
+        errors.append(u - u_true)
+    assert errors[0] == pytest.approx(-a * tau, rel=0.1)
+    assert abs(errors[1]) < 0.01
+
+
 def test_speed_follows_a_x_when_all_wheels_slip_under_braking():
     dt, u_true, u = 0.004, 20.0, 20.0
     for _ in range(500):  # 2 s at −8 m/s², wheels 15 % slow (locked-ish)
