@@ -142,6 +142,10 @@ friction:
   min_speed_m_s: 2.0               # as sideslip.min_speed_m_s: slip undefined near standstill
   wheel_speed_cutoff_hz: 5.0       # group delay 32 ms; cuts per-wheel speed noise ~3x at 100 Hz
   bound_force_cutoff_hz: 10.0      # lower bound + step-up test only: 16 ms delay; 5/10/20/raw measured, README "Friction output"
+  lateral_accel_noise_m_s2: 0.0173 # axle lower bound's sigma: thesis §6.2 sigma^2 = 2.99e-4 (as the simulator)
+  yaw_rate_noise_rad_s: 0.0173     # the same for r
+  imu_period_s: 0.01               # reference DBC IMU_Data cycle, 10 ms
+  axle_bound_yaw_accel_cutoff_hz: 5.0  # J_z r_dot / l in the axle split; 0: steady-state split. README "Friction output"
 
 outputs:
   sideslip_message: EST_Sideslip

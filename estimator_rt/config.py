@@ -394,6 +394,15 @@ class FrictionConfig:
     #: Cut-off [Hz] of the low-pass on wheel speed and torques of the second F_x that the lower
     #: bound and the test of a held μ̂ against the force use (conditioning.py); 0 disables it.
     bound_force_cutoff_hz: float = field(default=10.0, metadata=_range(0.0, None))
+    #: Stated IMU noise (1σ, white) behind the axle lower bound's σ (``filters.axle_bound``):
+    #: sideslip-kalman-thesis §6.2, σ² = 2.99e-4 for a_y [m/s²] and r [rad/s], sampled every
+    #: ``imu_period_s`` [s] (the reference DBC's IMU_Data cycle).
+    lateral_accel_noise_m_s2: float = field(default=0.0173, metadata=_range(0.0, None))
+    yaw_rate_noise_rad_s: float = field(default=0.0173, metadata=_range(0.0, None))
+    imu_period_s: float = field(default=0.01, metadata=_positive())
+    #: Low-pass [Hz] of the ṙ that moves J_z ṙ / l between the axles in the axle lower bound's
+    #: split of m a_y*; 0: the steady-state split (ṙ = 0).
+    axle_bound_yaw_accel_cutoff_hz: float = field(default=5.0, metadata=_range(0.0, None))
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@
 tick. It does no I/O and reads no clock: the tick time comes in as ``t_s``. Each step runs
 
 1. ``conditioning._condition``: validity, prefilters, loads, F_x, u, slips;
-2. the μ_max filter per wheel (``filters.friction_pf``);
+2. the μ_max filter per wheel (``filters.friction_pf``) and the axle lower bounds from the
+   combined force (``filters.axle_bound``);
 3. ``_axle_mu``: μ per axle for the sideslip filter's tyre saturation;
 4. the sideslip estimator ``sideslip.estimator`` selects (``sideslip_estimators``): the
    particle filter (``filters.sideslip_pf``) or one of the literature's baselines;
@@ -20,11 +21,12 @@ from numba import njit
 
 from . import conditioning as cond
 from .config import Config
+from .filters import axle_bound as abd
 from .filters import friction_pf as fpf
 from .filters import sideslip_pf as spf
 from .filters.friction_pf import FrictionPF
-from .models.mu_floor import _axle_mu_floor, _wheel_mu_scale
-from .models.params import A1, A2, MASS, WHEELBASE, vehicle_params
+from .models.mu_floor import _axle_lateral_force, _axle_mu_floor, _wheel_mu_scale
+from .models.params import vehicle_params
 from .outputs import Out, new_outputs
 from .sideslip_estimators import _baseline_inputs, make_sideslip
 from .slots import N_SLOTS, InputState
@@ -61,8 +63,6 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
     both are) until the per-wheel grip carries the same force, times the margin."""
     margin = ec[cond.EC_MU_FLOOR_MARGIN]
     floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
-    m_ay_l = p[MASS] * ss_q[spf.Q_AY] / p[WHEELBASE]
-    mz_l = ss_q[spf.Q_MZ] / p[WHEELBASE]
     from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
     mu_fixed = ec[cond.EC_MU_FIXED]
     split_margin = ec[cond.EC_MU_SPLIT_MARGIN]
@@ -93,10 +93,8 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
             # Steady-state split of m a_y* over the axles, with the axles' lateral forces also
             # holding the left / right F_x yaw moment (ṙ = 0 in eq. 1b with M_x), then into the
             # wheel plane (module docstring of ``models.mu_floor``).
-            delta = ss_q[spf.Q_DELTA1 + axle]
             fx = ss_q[spf.Q_FX1 + axle]
-            fy_body = m_ay_l * p[A2] - mz_l if axle == 0 else m_ay_l * p[A1] + mz_l
-            fy = (fy_body - fx * math.sin(delta)) / math.cos(delta)
+            fy = _axle_lateral_force(axle, ss_q[spf.Q_AY], ss_q[spf.Q_MZ], fx, ss_q[spf.Q_DELTA1 + axle], p)
             floor = margin * _axle_mu_floor(fy, fx, fz_l, fz_r, p)
             if floor > mu:
                 mu = floor
@@ -117,7 +115,7 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
 
 
 @njit(cache=True)
-def _fill_outputs(ec, st, ss_est, fr_est, out):
+def _fill_outputs(ec, st, ss_est, fr_est, axle_lower, out):
     out[Out.BETA] = ss_est[spf.E_BETA]
     out[Out.V_Y] = ss_est[spf.E_V_Y]
     out[Out.YAW_RATE] = ss_est[spf.E_R]
@@ -142,6 +140,8 @@ def _fill_outputs(ec, st, ss_est, fr_est, out):
         if fr_est[k, fpf.EF_UPDATED] > 0.5:
             bits += 2.0**k
     out[Out.FRICTION_VALID] = bits
+    out[Out.MU_LOWER_AXLE_FRONT] = axle_lower[0]
+    out[Out.MU_LOWER_AXLE_REAR] = axle_lower[1]
 
 
 class Estimator:
@@ -175,6 +175,9 @@ class Estimator:
         self.refill_normals = getattr(self.sideslip, "refill_normals", None)
         self._w_cg = np.zeros(4)
         self.friction = FrictionPF(cfg.friction, self.params)
+        self._ac = abd.tuning_vector(cfg.friction, cfg.sideslip.prefilter_cutoff_hz)
+        self._ab = abd.new_state()
+        self._axle_lower = np.zeros(2)
         self._inp = cond.input_table(timeouts_s, mapped)
         self._ec = cond.estimator_constants(cfg)
         self._st = cond.new_state()
@@ -188,6 +191,8 @@ class Estimator:
         self.sideslip.reset()
         self.friction.reset()
         self._st[:] = cond.new_state()
+        self._ab[:] = abd.new_state()
+        self._axle_lower[:] = 0.0
         self._valid[:] = 0.0
         self.out[:] = new_outputs()
 
@@ -204,9 +209,11 @@ class Estimator:
                         self._st, self._valid, ss.q, ss.est, fr.meas, self.out)
         fpf._friction_step(fr.mu, fr.w, fr.tmp, fr.idx, fr.log_l, fr.rng, self.params, fr.c,
                            fr.meas, self._st[cond.S_DT], fr.est)
+        abd._axle_bound_step(self._ac, fr.c, self.params, ss.q, fr.meas, self._st[cond.S_DT], self._ab,
+                             self._axle_lower)
         _axle_mu(self._ec, self.params, fr.est, ss.q, self.out)
         if self._aux is not None:
             _baseline_inputs(self._st, self.params, self._w_cg, self._aux)
         ss.step_q()
-        _fill_outputs(self._ec, self._st, ss.est, fr.est, self.out)
+        _fill_outputs(self._ec, self._st, ss.est, fr.est, self._axle_lower, self.out)
         return self.out

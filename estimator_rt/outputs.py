@@ -37,6 +37,10 @@ class Out(IntEnum):
     MU_LOWER_FR = 23
     MU_LOWER_RL = 24
     MU_LOWER_RR = 25
+    MU_LOWER_AXLE_FRONT = 26  #: [-] lower bound on the front axle's higher μ_max, max(μ_FL, μ_FR) ≥ this,
+                              #: from the axle's combined F_x and F_y (``filters.axle_bound``; both wheels
+                              #: on a uniform road, never the low wheel of a μ-split)
+    MU_LOWER_AXLE_REAR = 27   #: [-] the same for the rear axle, max(μ_RL, μ_RR) ≥ this
 
 
 N_OUT = len(Out)
@@ -44,6 +48,7 @@ MU = np.array([Out.MU_FL + i for i in range(4)], dtype=np.int64)
 MU_CONF = np.array([Out.MU_CONF_FL + i for i in range(4)], dtype=np.int64)
 MU_STATE = np.array([Out.MU_STATE_FL + i for i in range(4)], dtype=np.int64)
 MU_LOWER = np.array([Out.MU_LOWER_FL + i for i in range(4)], dtype=np.int64)
+MU_LOWER_AXLE = np.array([Out.MU_LOWER_AXLE_FRONT, Out.MU_LOWER_AXLE_REAR], dtype=np.int64)
 COLUMNS = tuple(o.name.lower() for o in Out)
 
 
@@ -53,4 +58,5 @@ def new_outputs() -> np.ndarray:
     out[[Out.SIDESLIP_VALID, Out.FRICTION_VALID, Out.INPUT_VALID]] = 0.0
     out[MU_STATE] = 0.0
     out[MU_LOWER] = 0.0
+    out[MU_LOWER_AXLE] = 0.0
     return out

@@ -401,6 +401,8 @@ def _friction_state_sources() -> dict[str, dict]:
     for i, w in enumerate(_WHEELS):
         src[f"MuState{w}"] = _value(_OUT, Out.MU_STATE_FL + i)
         src[f"MuLower{w}"] = _value(_OUT, Out.MU_LOWER_FL + i)
+    src["MuLowerAxleFront"] = _value(_OUT, Out.MU_LOWER_AXLE_FRONT)
+    src["MuLowerAxleRear"] = _value(_OUT, Out.MU_LOWER_AXLE_REAR)
     return src
 
 

@@ -27,10 +27,27 @@ import math
 
 from numba import njit
 
+from .params import A1, A2, MASS, WHEELBASE
 from .tyre_peaked import _wheel_grip, _wheel_peak
 
 # Halvings of the bracket: 2^-48 of it, below float64 noise on s ~ 1.
 _BISECTIONS = 48
+
+
+@njit(cache=True)
+def _axle_lateral_force(axle, a_y, mz, fx, delta, p):
+    """Lateral force [N] of axle 0 (front) or 1 (rear) in its wheel plane (module docstring).
+
+    ``a_y`` [m/s²] is the roll-corrected a_y*, ``mz`` [N·m] the yaw moment the axles' lateral
+    forces hold besides m a_y* (M_x; with −J_z ṙ added by a caller that takes the transient
+    split, ``filters.axle_bound``), ``fx`` [N] the axle's longitudinal force in the wheel plane and
+    ``delta`` [rad] its road-wheel angle. Shared by the μ floor (``estimator._axle_mu``) and the
+    axle lower bound so both read the same split.
+    """
+    m_ay_l = p[MASS] * a_y / p[WHEELBASE]
+    mz_l = mz / p[WHEELBASE]
+    fy_body = m_ay_l * p[A2] - mz_l if axle == 0 else m_ay_l * p[A1] + mz_l
+    return (fy_body - fx * math.sin(delta)) / math.cos(delta)
 
 
 @njit(cache=True, error_model="numpy")
