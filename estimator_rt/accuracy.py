@@ -4,7 +4,8 @@ Tables shaped like the papers' own: sideslip-particle-filter-4ws Table 1 (manoeu
 particle count → β RMSE and run time) and friction-particle-filter Table 1 (manoeuvre ×
 strategy → μ MAE / MAX), the latter with the figures of issue #9 beside the paper's: MAE over
 the samples the output claims as an estimate, the share of such samples (availability), the
-share of them off by more than 0.2, the lower-bound share and its violations; then the μ step
+share of them off by more than 0.2, the lower-bound share and its violations, the axle lower bound
+from the combined force (``filters.axle_bound``) and its violations; then the μ step
 detection times (p50 / p90) over STEP_SEEDS simulations of each μ-step manoeuvre.
 """
 
@@ -25,6 +26,7 @@ from .report import (
     WHEELS,
     WRONG_BY,
     align,
+    axle_bound_metrics,
     detection_percentiles,
     fmt,
     friction_metrics,
@@ -133,22 +135,26 @@ def friction_table(cfg: Config, cases, progress=print, strategies=STRATEGIES,
             mx = {k: _over_wheels(np.max, per_wheel, k)
                   for k in ("max", "max_claimed", "bound_violation_fraction")}
             pooled = _pooled(a)
+            axles = axle_bound_metrics(a)
             records.append({"manoeuvre": name, "strategy": strategy, "per_wheel": per_wheel,
-                            "mean_over_wheels": agg, "claimed_pooled": pooled})
+                            "mean_over_wheels": agg, "claimed_pooled": pooled, "axle_bound": axles})
             rows.append([name, strategy, fmt(agg["mae"]), fmt(mx["max"]),
                          fmt(pooled["mae_claimed"]), fmt(mx["max_claimed"]),
                          percent(agg["claimed_fraction"]), str(pooled["n_claimed"]),
                          percent(pooled["wrong_fraction"]),
                          percent(agg["claimed_fraction_high_mu"]), percent(agg["claimed_fraction_low_mu"]),
                          percent(agg["bound_fraction"]), fmt(agg["mean_bound"], 2),
-                         percent(mx["bound_violation_fraction"])])
+                         percent(mx["bound_violation_fraction"]),
+                         f"{fmt(axles['front']['mean_bound'], 2)} / {fmt(axles['rear']['mean_bound'], 2)}",
+                         percent(max(axles[x]["violation_fraction"] for x in axles))])
             progress(f"  {name:<26} {strategy:<8}: claimed {100 * agg['claimed_fraction']:.1f} %, "
                      f"MAE claimed {pooled['mae_claimed']:.3f}, off > {WRONG_BY}: "
                      f"{percent(pooled['wrong_fraction'])}")
     header = ["manoeuvre", "strategy", "μ MAE (all)", "μ MAX (all)", "μ MAE (claimed)", "μ MAX (claimed)",
               "claimed (availability)", "claimed samples", f"claimed off > {WRONG_BY}",
               f"claimed on μ ≥ {HIGH_MU}", f"claimed on μ < {HIGH_MU}", "lower bound only",
-              "mean lower bound", "bound > true μ (worst wheel)"]
+              "mean lower bound", "bound > true μ (worst wheel)", "mean axle bound front / rear",
+              "axle bound > true max(μ_L, μ_R) (worst axle)"]
     steps_md, step_records = step_table(cfg, cases, progress, strategies, chassis)
     records.append({"step_detection": step_records})
     return markdown_table(header, rows) + "\n\n" + steps_md, records

@@ -209,8 +209,8 @@ class Estimator:
                         self._st, self._valid, ss.q, ss.est, fr.meas, self.out)
         fpf._friction_step(fr.mu, fr.w, fr.tmp, fr.idx, fr.log_l, fr.rng, self.params, fr.c,
                            fr.meas, self._st[cond.S_DT], fr.est)
-        abd._axle_bound_step(self._ac, fr.c, self.params, ss.q, fr.meas, self._st[cond.S_DT], self._ab,
-                             self._axle_lower)
+        abd._axle_bound_step(self._ac, fr.c, self.params, ss.q, fr.meas, fr.est, self._st[cond.S_DT],
+                             self._ab, self._axle_lower)
         _axle_mu(self._ec, self.params, fr.est, ss.q, self.out)
         if self._aux is not None:
             _baseline_inputs(self._st, self.params, self._w_cg, self._aux)

@@ -82,7 +82,8 @@ def output_violations(out: np.ndarray) -> int:
 
     Invariants: the three validity fields are finite non-negative integers; with SIDESLIP_VALID
     set, β, v_y, r, σ_β, v_x and the μ used are finite; with FRICTION_VALID bit i set, μ̂_i and
-    its confidence are finite; the availability state is 0, 1 or 2 and the lower bound finite.
+    its confidence are finite; the availability state is 0, 1 or 2 and the lower bound finite; the
+    axle lower bounds are finite and non-negative.
     """
     bad = 0
     for f in (Out.SIDESLIP_VALID, Out.FRICTION_VALID, Out.INPUT_VALID):
@@ -98,6 +99,8 @@ def output_violations(out: np.ndarray) -> int:
             bad += 1
         if out[Out.MU_STATE_FL + i] not in (0.0, 1.0, 2.0) or not math.isfinite(out[Out.MU_LOWER_FL + i]):
             bad += 1
+    bad += sum(not (math.isfinite(out[f]) and out[f] >= 0.0)
+               for f in (Out.MU_LOWER_AXLE_FRONT, Out.MU_LOWER_AXLE_REAR))
     return bad
 
 

@@ -123,6 +123,28 @@ def friction_metrics(a: Aligned) -> dict[str, dict[str, float]]:
     return out
 
 
+#: Axles of the combined-force lower bound: output column and the two wheels it bounds.
+AXLES = (("front", "mu_lower_axle_front", ("fl", "fr")), ("rear", "mu_lower_axle_rear", ("rl", "rr")))
+
+
+def axle_bound_metrics(a: Aligned) -> dict[str, dict[str, float]]:
+    """Per axle: the mean of the published axle lower bound and the share of ticks with truth on
+    which it exceeds the true max(μ_L, μ_R) of the axle, the only μ it claims to bound
+    (``filters.axle_bound``); ``max_bound`` its largest value."""
+    out = {}
+    for axle, col, (wl, wr) in AXLES:
+        bound = a.est[col]
+        truth = np.maximum(a.truth[f"mu_max_{wl}"], a.truth[f"mu_max_{wr}"])
+        defined = np.isfinite(truth) & np.isfinite(bound)
+        n = max(int(defined.sum()), 1)
+        out[axle] = {
+            "mean_bound": float(np.mean(bound[defined])) if defined.any() else float("nan"),
+            "max_bound": float(np.max(bound[defined])) if defined.any() else float("nan"),
+            "violation_fraction": float((defined & (bound > truth)).sum() / n),
+        }
+    return out
+
+
 def step_detections(a: Aligned) -> list[dict]:
     """Every μ step at every wheel and how long until the output showed it.
 

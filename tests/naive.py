@@ -709,3 +709,64 @@ def ukf_step(x, P, d1, d2, dt, y, p, Q, R, alpha=1.0, beta=0.0, kappa=0.0):
     C = (X - m).T @ np.diag(wc) @ (Y - mu)
     K = C @ np.linalg.inv(S)
     return m + K @ (y - mu), P - K @ S @ K.T
+
+
+def axle_bound_sample(axle, fx, fz, a_y, mz, delta, lateral, p, k, sigma_f, sigma_ay, sigma_rdot):
+    """b = max(|(F_x, F_y)| − k σ, 0) / F_z of one axle, σ along the force (filters/axle_bound.py)."""
+    if not (fz > 0 and math.isfinite(fx)):
+        return 0.0
+    var_x = 2 * sigma_f**2
+    if lateral:
+        other = p[P.A2] if axle == 0 else p[P.A1]
+        sign = -1.0 if axle == 0 else 1.0
+        fy = ((p[P.MASS] * a_y * other + sign * mz) / p[P.WHEELBASE] - fx * math.sin(delta)) / math.cos(delta)
+    if not lateral or not math.isfinite(fy):
+        return max(abs(fx) - k * math.sqrt(var_x), 0.0) / fz
+    l = p[P.WHEELBASE]
+    var_y = ((p[P.MASS] * other * sigma_ay / l) ** 2
+             + sigma_f**2 * (p[P.TRACK_F] ** 2 + p[P.TRACK_R] ** 2) / 2 / l**2
+             + (p[P.J_Z] * sigma_rdot / l) ** 2 + var_x * math.sin(delta) ** 2) / math.cos(delta) ** 2
+    f = math.hypot(fx, fy)
+    var = (fx**2 * var_x + fy**2 * var_y) / f**2 if f > 0 else var_x + var_y
+    return max(f - k * math.sqrt(var), 0.0) / fz
+
+
+def axle_bound_step(ac, fc, p, q, meas, fr_est, dt, ab):
+    """One step of filters.axle_bound._axle_bound_step on copies; returns (bound (2,), new ab)."""
+    from estimator_rt.filters import axle_bound as A
+    from estimator_rt.filters import friction_pf as F
+    from estimator_rt.filters import sideslip_pf as S
+
+    ab = np.array(ab, dtype=float)
+    cutoff = ac[A.AC_RDOT_CUTOFF]
+    r_ok = q[S.Q_R_OK] > 0.5
+    if cutoff > 0 and r_ok:
+        if ab[A.AB_R_SEEN] > 0.5 and dt > 0:
+            gain = 1 - math.exp(-2 * math.pi * cutoff * dt)
+            ab[A.AB_RDOT] += gain * ((q[S.Q_R] - ab[A.AB_R_PREV]) / dt - ab[A.AB_RDOT])
+        ab[A.AB_R_PREV] = q[S.Q_R]
+        ab[A.AB_R_SEEN] = 1.0
+    lateral = q[S.Q_AY_OK] > 0.5 and (r_ok or cutoff <= 0)
+    mz = q[S.Q_MZ] - (p[P.J_Z] * ab[A.AB_RDOT] if cutoff > 0 else 0.0)
+    bound = np.zeros(2)
+    for axle in (0, 1):
+        wheels = (2 * axle, 2 * axle + 1)
+        ok = all(meas[k, F.M_OK] > 0.5 for k in wheels)
+        fx = sum(meas[k, F.M_FX_BOUND] for k in wheels)
+        fz = sum(meas[k, F.M_FZ] for k in wheels)
+        b = axle_bound_sample(axle, fx, fz, q[S.Q_AY], mz, q[S.Q_DELTA1 + axle], lateral, p, ac[A.AC_K],
+                              ac[A.AC_SIGMA_F], ac[A.AC_SIGMA_AY], ac[A.AC_SIGMA_RDOT]) if ok else 0.0
+        held = ab[A.AB_HELD + axle] * (1 - min(dt / ac[A.AC_DECAY], 1.0))
+        if ok and held > 0:
+            def slips(k, held=held):
+                z, kappa, load, v = meas[k, F.M_FX], meas[k, F.M_SLIP], meas[k, F.M_FZ], meas[k, F.M_SPEED]
+                err = max(fc[F.F_SLIP_ERR], fc[F.F_SPEED_ERR] / v) if v > 0 else fc[F.F_SLIP_ERR]
+                if not z * kappa > 0:
+                    return False
+                return tmsimple_fx(max(abs(kappa) - err, 0.0), load, held, p) - abs(z) > \
+                    fc[F.F_LB_SIGMA] * fc[F.F_NOISE]
+            if all(fr_est[k, F.EF_OPEN] > 0.5 or slips(k) for k in wheels):
+                held = 0.0
+        ab[A.AB_HELD + axle] = max(b, held)
+        bound[axle] = ab[A.AB_HELD + axle]
+    return bound, ab

@@ -16,6 +16,7 @@ from estimator_rt.report import (
     STEP_MIN,
     WHEELS,
     WRONG_BY,
+    axle_bound_metrics,
     friction_metrics,
     sideslip_metrics,
     step_detections,
@@ -98,3 +99,20 @@ def test_no_friction_claim_on_high_mu_without_longitudinal_excitation(cases, man
         conf = a.est[f"mu_conf_{w}"][high]
         assert conf.size > 0 and np.max(conf) < 0.5, w
         assert not np.any(a.est[f"mu_state_{w}"][high] == 2), w  # never "estimated" there
+
+
+@pytest.mark.parametrize("manoeuvre", ["steady_cornering", "cornering_braking"])
+def test_axle_bound_in_cornering_is_below_the_truth_and_says_much(cases, manoeuvre):
+    # Issue #9 item 4: where the tyres carry their force laterally the combined-force axle bound
+    # never exceeds the true max(μ_L, μ_R) of the axle, and it gets near the road's μ = 1 (bench
+    # accuracy, 2026-12-12: max 0.86–0.89, mean 0.38–0.45), where the longitudinal wheel bound
+    # says ≤ 0.09 on average.
+    log, truth, _ = cases[manoeuvre]
+    a, _ = run_case(log, truth, CFG)
+    axles = axle_bound_metrics(a)
+    wheel_mean = np.mean([friction_metrics(a)[w]["mean_bound"] for w in WHEELS])
+    for axle in ("front", "rear"):
+        assert axles[axle]["violation_fraction"] == 0.0, axle
+        assert axles[axle]["max_bound"] >= 0.8, axle
+        assert axles[axle]["mean_bound"] >= 0.3, axle
+        assert axles[axle]["mean_bound"] > 3 * wheel_mean, axle

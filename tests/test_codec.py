@@ -570,6 +570,8 @@ def twin_frames(outputs, status, db, counter, fixed_mu=0):
     for i, w in enumerate(("FL", "FR", "RL", "RR")):
         vals[f"MuState{w}"] = raw_of(m.get_signal_by_name(f"MuState{w}"), outputs[Out.MU_STATE_FL + i]) or 0
         vals[f"MuLower{w}"] = raw_of(m.get_signal_by_name(f"MuLower{w}"), outputs[Out.MU_LOWER_FL + i]) or 0
+    for axle, o in (("Front", Out.MU_LOWER_AXLE_FRONT), ("Rear", Out.MU_LOWER_AXLE_REAR)):
+        vals[f"MuLowerAxle{axle}"] = raw_of(m.get_signal_by_name(f"MuLowerAxle{axle}"), outputs[o]) or 0
     frames.append((m, vals))
 
     m = db.get_message_by_name("EST_Status")
@@ -620,6 +622,8 @@ def cycle_vectors(draw):
         outputs[Out.MU_CONF_FL + i] = draw(st.one_of(st.floats(0.0, 1.0), FINITE_OR_NOT))
         outputs[Out.MU_STATE_FL + i] = draw(st.one_of(st.sampled_from([0.0, 1.0, 2.0]), FINITE_OR_NOT))
         outputs[Out.MU_LOWER_FL + i] = draw(st.one_of(st.floats(0.0, 1.5), FINITE_OR_NOT))
+    for o in (Out.MU_LOWER_AXLE_FRONT, Out.MU_LOWER_AXLE_REAR):
+        outputs[o] = draw(st.one_of(st.floats(0.0, 3.0), FINITE_OR_NOT))
     outputs[Out.SIDESLIP_VALID] = draw(st.sampled_from([0.0, 1.0]))
     outputs[Out.FRICTION_VALID] = float(draw(st.integers(0, 15)))
     outputs[Out.INPUT_VALID] = float(draw(st.integers(0, (1 << N_SLOTS) - 1)))
@@ -651,10 +655,11 @@ def test_twin_encode_frames(vectors, fixed):
        conf=st.lists(st.floats(0, 1), min_size=4, max_size=4),
        state=st.lists(st.sampled_from([0, 1, 2]), min_size=4, max_size=4),
        lower=st.lists(st.floats(0, 3.0), min_size=4, max_size=4),
+       axle=st.lists(st.floats(0, 3.0), min_size=2, max_size=2),
        cycle=st.integers(0, 10**6), missed=st.integers(0, 10**4), cpu=st.floats(0, 0.006),
        stale=st.integers(0, (1 << N_SLOTS) - 1), errors=st.integers(0, 10**4), late=st.floats(0, 1.0))
-def test_encode_round_trip_through_cantools(beta, v_y, r, sigma, mu, conf, state, lower, cycle, missed,
-                                            cpu, stale, errors, late):
+def test_encode_round_trip_through_cantools(beta, v_y, r, sigma, mu, conf, state, lower, axle, cycle,
+                                            missed, cpu, stale, errors, late):
     enc, db = _ref_encoder()
     out = new_outputs()
     out[[Out.BETA, Out.V_Y, Out.YAW_RATE, Out.SIGMA_BETA]] = beta, v_y, r, sigma
@@ -662,6 +667,7 @@ def test_encode_round_trip_through_cantools(beta, v_y, r, sigma, mu, conf, state
     out[Out.MU_CONF_FL : Out.MU_CONF_RR + 1] = conf
     out[Out.MU_STATE_FL : Out.MU_STATE_RR + 1] = state
     out[Out.MU_LOWER_FL : Out.MU_LOWER_RR + 1] = lower
+    out[Out.MU_LOWER_AXLE_FRONT], out[Out.MU_LOWER_AXLE_REAR] = axle
     out[Out.SIDESLIP_VALID], out[Out.FRICTION_VALID], out[Out.INPUT_VALID] = 1.0, 0b1011, 0b111
     status = new_status()
     status[:] = cycle, missed, cpu, cpu / 2, 1.0, 3.0, stale, errors, errors // 7, late
@@ -686,7 +692,10 @@ def test_encode_round_trip_through_cantools(beta, v_y, r, sigma, mu, conf, state
         assert fd[f"FrictionValid{w}"] == (0b1011 >> i) & 1
         assert sf[f"MuState{w}"] == state[i]
         assert names[f"MuState{w}"] == ("NotObservable", "LowerBound", "Estimated")[state[i]]
-        assert abs(sf[f"MuLower{w}"] - min(lower[i], 2.55)) <= half * 0.01
+        # 7 bits, 0..1.27: a bound clamped at the top is still a lower bound.
+        assert abs(sf[f"MuLower{w}"] - min(lower[i], 1.27)) <= half * 0.01
+    assert abs(sf["MuLowerAxleFront"] - min(axle[0], 2.55)) <= half * 0.01
+    assert abs(sf["MuLowerAxleRear"] - min(axle[1], 2.55)) <= half * 0.01
     assert td["CycleCounter"] == cycle % 65536 and td["MissedDeadlines"] == min(missed, 4095)
     assert abs(td["CpuTimeMax"] - min(cpu * 1e6, 5100)) <= half * 20
     assert td["InputsValid"] == 0x81  # IMU group (slots 0-2) and bus healthy

@@ -278,9 +278,10 @@ def test_step_allocates_nothing(cfg):
         assert est.step(state, clock[0]) is est.out
 
     # Kernels: numba's allocator counts one record per array argument it wraps on a call
-    # (the 5 kernels of a step take 11 + 10 + 5 + 14 + 5 = 45 arrays; the sideslip step's 14 include
-    # its normals buffer, pointer and draw scratch and the float32 tyre scratch); any array created inside
-    # a kernel would add to that.
+    # (the 6 kernels of a step take 11 + 10 + 8 + 5 + 14 + 6 = 54 arrays: the axle bound's 8 and
+    # _fill_outputs' 6 with the axle bounds; the sideslip step's 14 include its normals buffer,
+    # pointer and draw scratch and the float32 tyre scratch); any array created inside a kernel would
+    # add to that.
     from numba.core.runtime import _nrt_python, rtsys
 
     _nrt_python.memsys_enable_stats()
@@ -289,7 +290,7 @@ def test_step_allocates_nothing(cfg):
         before = rtsys.get_allocation_stats().alloc
         for _ in range(500):
             one_step()
-        assert rtsys.get_allocation_stats().alloc - before == 500 * 45
+        assert rtsys.get_allocation_stats().alloc - before == 500 * 54
     finally:
         _nrt_python.memsys_disable_stats()
     # Python side: no growth, and no transient beyond what numba's dispatcher needs to call the

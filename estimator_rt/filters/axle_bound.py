@@ -42,11 +42,17 @@ through the r prefilter's first-order low-pass f_1, a differentiator and the ṙ
 (∫ (2πf)² / ((1 + f²/f_1²)(1 + f²/f_2²)) df = 4π³ f_1² f_2² / (f_1 + f_2)).
 
 Hold. Like the wheel bound, the published bound holds the largest b and decays towards 0 with
-τ = ``lower_bound_decay_s``; the held value is dropped when both wheels of the axle slip more than
-a tyre with that μ would for the force they transmit (``friction_pf._slips_too_much``, a μ step
-down on the whole axle). With a_y* invalid (or, with the ṙ term, r invalid) the sample is the
-longitudinal part alone, b = max(|F_x,axle| − k √2 σ_F, 0) / F_z,axle, which the same chain bounds;
-with either wheel's F_x invalid the sample is 0 and the held value decays.
+τ = ``lower_bound_decay_s``; the held value is dropped when both wheels of the axle disprove it as
+they disprove their own held bound: the wheel's observability gate is open (the tyre is at its
+limit now, so its force is what the road gives) or it slips more than a tyre with that μ would for
+the force it transmits (``friction_pf._slips_too_much``). Both, because on a μ-split the low wheel
+does so while the high one still carries the held μ. Without the gate test the held bound stayed
+above the new road for 76 ms (front) after the 1.0 → 0.3 step of ``braking_mu_step_strong``, where
+the wheels' own bounds had restarted (README, "Friction output").
+
+With a_y* invalid (or, with the ṙ term, r invalid) the sample is the longitudinal part alone,
+b = max(|F_x,axle| − k √2 σ_F, 0) / F_z,axle, which the same chain bounds; with either wheel's F_x
+invalid the sample is 0 and the held value decays.
 """
 
 import math
@@ -114,10 +120,11 @@ def _sample(axle, fx, fz, a_y, mz, delta, lateral, ac, p):
 
 
 @njit(cache=True)
-def _axle_bound_step(ac, fc, p, ss_q, meas, dt, ab, bound):
+def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
     """One step of both axles' bounds: ``bound`` (2,) [-] from the sideslip input ``q`` (a_y*, r,
-    M_x, δ), the friction measurements ``meas`` (4, N_M), the friction tuning ``fc`` (its slip
-    test) and the state ``ab`` (N_AB,); step length ``dt`` [s]."""
+    M_x, δ), the friction measurements ``meas`` (4, N_M), the friction filter's tuning ``fc`` (its
+    slip test) and this step's estimate ``fr_est`` (4, N_EF; its gate state), and the state ``ab``
+    (N_AB,); step length ``dt`` [s]."""
     rdot_on = ac[AC_RDOT_CUTOFF] > 0.0
     r_ok = ss_q[spf.Q_R_OK] > 0.5
     r = ss_q[spf.Q_R]
@@ -140,14 +147,15 @@ def _axle_bound_step(ac, fc, p, ss_q, meas, dt, ab, bound):
                     lateral, ac, p) if ok else 0.0
         held = ab[AB_HELD + axle] * decay
         if ok and held > 0.0:
-            both_slip = True
+            disproved = True
             for k in (kl, kr):
                 v = meas[k, fpf.M_SPEED]
                 slip_err = max(fc[fpf.F_SLIP_ERR], fc[fpf.F_SPEED_ERR] / v) if v > 0.0 else fc[fpf.F_SLIP_ERR]
-                if not fpf._slips_too_much(meas[k, fpf.M_FX], meas[k, fpf.M_SLIP], meas[k, fpf.M_FZ],
-                                           slip_err, held, p, fc):
-                    both_slip = False
-            if both_slip:
+                if not (fr_est[k, fpf.EF_OPEN] > 0.5
+                        or fpf._slips_too_much(meas[k, fpf.M_FX], meas[k, fpf.M_SLIP], meas[k, fpf.M_FZ],
+                                               slip_err, held, p, fc)):
+                    disproved = False
+            if disproved:
                 held = 0.0
         ab[AB_HELD + axle] = max(b, held)
         bound[axle] = ab[AB_HELD + axle]

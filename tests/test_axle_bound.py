@@ -1,0 +1,173 @@
+"""The axle lower bound from the combined force (filters.axle_bound) against its twin and its derivation."""
+
+import dataclasses
+import math
+
+import naive
+import numpy as np
+import pytest
+
+from estimator_rt.config import Config, FrictionConfig, VehicleConfig
+from estimator_rt.filters import axle_bound as A
+from estimator_rt.filters import friction_pf as F
+from estimator_rt.filters import sideslip_pf as S
+from estimator_rt.models import params as P
+
+PV = P.vehicle_params(VehicleConfig())
+FC = F.tuning_vector(FrictionConfig())
+AC = A.tuning_vector(FrictionConfig(), Config().sideslip.prefilter_cutoff_hz)
+
+
+def _inputs(rng, a_y=None, ay_ok=True, r_ok=True, ok=(1, 1, 1, 1)):
+    q = np.zeros(S.N_Q)
+    q[S.Q_AY] = rng.uniform(-9.0, 9.0) if a_y is None else a_y
+    q[S.Q_R] = rng.uniform(-0.6, 0.6)
+    q[S.Q_MZ] = rng.uniform(-800.0, 800.0)
+    q[S.Q_DELTA1] = rng.uniform(-0.15, 0.15)
+    q[S.Q_DELTA2] = rng.uniform(-0.02, 0.02)
+    q[S.Q_AY_OK] = float(ay_ok)
+    q[S.Q_R_OK] = float(r_ok)
+    meas = np.zeros((4, F.N_M))
+    meas[:, F.M_FX] = rng.uniform(-4000.0, 2000.0, 4)
+    meas[:, F.M_FX_BOUND] = meas[:, F.M_FX] + rng.normal(0.0, 100.0, 4)
+    meas[:, F.M_SLIP] = rng.uniform(-0.2, 0.05, 4)
+    meas[:, F.M_FZ] = rng.uniform(2500.0, 7500.0, 4)
+    meas[:, F.M_SPEED] = rng.uniform(3.0, 30.0, 4)
+    meas[:, F.M_OK] = ok
+    return q, meas
+
+
+def _step(ac, q, meas, dt, ab, fr_est=None):
+    bound = np.zeros(2)
+    fr_est = np.zeros((4, F.N_EF)) if fr_est is None else fr_est
+    A._axle_bound_step(ac, FC, PV, q, meas, fr_est, dt, ab, bound)
+    return bound
+
+
+@pytest.mark.parametrize("cutoff", [0.0, 5.0])
+def test_kernel_matches_twin_over_a_drive(cutoff):
+    # Random steps with every branch: a_y or r invalid, a wheel invalid, zero load, NaN force, the
+    # slip test dropping a held bound; state carried over 400 steps in both.
+    ac = AC.copy()
+    ac[A.AC_RDOT_CUTOFF] = cutoff
+    ac[A.AC_SIGMA_RDOT] = A.yaw_accel_sigma(0.0173, 0.01, 10.0, cutoff)
+    rng = np.random.default_rng(3)
+    ab, ab_twin = A.new_state(), A.new_state()
+    held_dropped = 0
+    for i in range(400):
+        q, meas = _inputs(rng, ay_ok=rng.random() > 0.1, r_ok=rng.random() > 0.1,
+                          ok=(rng.random() > 0.05, 1, 1, rng.random() > 0.05))
+        if i % 97 == 5:
+            meas[1, F.M_FZ] = 0.0
+            meas[0, F.M_FZ] = 0.0
+        if i % 89 == 7:
+            meas[2, F.M_FX_BOUND] = math.nan
+        fr_est = np.zeros((4, F.N_EF))
+        fr_est[:, F.EF_OPEN] = rng.random(4) > 0.7
+        before = ab[A.AB_HELD:A.AB_HELD + 2].copy()
+        got = _step(ac, q, meas, 0.004, ab, fr_est)
+        want, ab_twin = naive.axle_bound_step(ac, FC, PV, q, meas, fr_est, 0.004, ab_twin)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ab, ab_twin, rtol=1e-12, atol=1e-12)
+        held_dropped += int(np.any((before > 0.05) & (got < 0.5 * before)))
+    assert held_dropped > 0  # the held value was disproved at least once
+
+
+def test_noise_free_bound_is_the_force_over_the_load():
+    # σ = 0: b = |F_axle| / F_z,axle exactly; pure cornering at δ = 0 with no moment gives the
+    # steady-state share m a_y a2 / l of the front axle.
+    ac = np.zeros(A.N_AC)
+    ac[A.AC_K], ac[A.AC_DECAY] = 2.0, 1.0
+    fx, fz, a_y = -1500.0, 10000.0, 7.0
+    fy = PV[P.MASS] * a_y * PV[P.A2] / PV[P.WHEELBASE]
+
+    def b(axle, fx, mz):
+        return A._sample(axle, fx, fz, a_y, mz, 0.0, True, ac, PV)
+
+    assert b(0, fx, 0.0) == pytest.approx(math.hypot(fx, fy) / fz, rel=1e-14)
+    fy_rear = PV[P.MASS] * a_y * PV[P.A1] / PV[P.WHEELBASE]
+    assert b(1, 0.0, 0.0) == pytest.approx(fy_rear / fz, rel=1e-14)
+    # The moment the lateral forces hold moves force between the axles, as eq. (1b) says.
+    assert b(0, 0.0, 500.0) < b(0, 0.0, 0.0)
+    assert b(1, 0.0, 500.0) > b(1, 0.0, 0.0)
+
+
+def test_without_a_y_only_the_longitudinal_part():
+    fx, fz = -6000.0, 10000.0
+    want = (abs(fx) - AC[A.AC_K] * math.sqrt(2.0) * AC[A.AC_SIGMA_F]) / fz
+    assert A._sample(0, fx, fz, 8.0, 0.0, 0.05, False, AC, PV) == pytest.approx(want, rel=1e-14)
+    rng = np.random.default_rng(0)
+    q, meas = _inputs(rng, a_y=9.0, ay_ok=False)
+    meas[:, F.M_FX_BOUND] = fx / 2
+    meas[:, F.M_FZ] = fz / 2
+    assert _step(AC, q, meas, 0.004, A.new_state()) == pytest.approx([want, want], rel=1e-14)
+    # With the ṙ term on, an invalid r takes the lateral part away too; a valid one gives it back.
+    q[S.Q_AY_OK], q[S.Q_R_OK] = 1.0, 0.0
+    assert _step(AC, q, meas, 0.004, A.new_state()) == pytest.approx([want, want], rel=1e-14)
+    q[S.Q_R_OK] = 1.0
+    assert np.all(_step(AC, q, meas, 0.004, A.new_state()) > want + 0.3)
+
+
+def test_sigma_grows_with_the_noise_and_holds_no_bound_for_small_forces():
+    quiet = dataclasses.replace(FrictionConfig(), lateral_accel_noise_m_s2=0.0, yaw_rate_noise_rad_s=0.0)
+    loud = dataclasses.replace(FrictionConfig(), lateral_accel_noise_m_s2=0.5, yaw_rate_noise_rad_s=0.1)
+    ac_q, ac_l = A.tuning_vector(quiet, 10.0), A.tuning_vector(loud, 10.0)
+    b_q = A._sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_q, PV)
+    b_l = A._sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_l, PV)
+    assert 0.0 < b_l < b_q
+    # A force within k σ of zero bounds nothing (no lateral part: σ = √2 σ_F = 566 N).
+    assert A._sample(0, 1100.0, 10000.0, 0.0, 0.0, 0.0, False, AC, PV) == 0.0
+    assert A._sample(0, 2000.0, 0.0, 6.0, 0.0, 0.0, True, AC, PV) == 0.0
+    assert A._sample(0, math.nan, 10000.0, 6.0, 0.0, 0.0, True, AC, PV) == 0.0
+
+
+def test_held_bound_decays_with_its_time_constant():
+    rng = np.random.default_rng(1)
+    q, meas = _inputs(rng, a_y=8.0)
+    meas[:, F.M_SLIP] = 0.0  # no slip: the held value is never contradicted
+    ab = A.new_state()
+    first = _step(AC, q, meas, 0.004, ab).copy()
+    assert np.all(first > 0.3)
+    q[S.Q_AY] = 0.0
+    meas[:, F.M_FX_BOUND] = 0.0
+    for _ in range(250):
+        last = _step(AC, q, meas, 0.004, ab)
+    np.testing.assert_allclose(last, first * (1.0 - 0.004 / AC[A.AC_DECAY]) ** 250, rtol=1e-12)
+
+
+def test_yaw_accel_sigma_matches_the_sampled_chain():
+    # White r noise at the IMU's 10 ms, held over 4 ms ticks, through the 10 Hz prefilter, a
+    # difference quotient and the 5 Hz ṙ low-pass (as conditioning and the kernel run it): the
+    # continuous-time formula never understates the spread (measured: 0.220 against 0.249 rad/s²;
+    # the hold and the discrete filters take some noise out) and is within 20 % of it.
+    rng = np.random.default_rng(7)
+    sigma_r, dt, n = 0.0173, 0.004, 200_000
+    x = np.repeat(rng.normal(0.0, sigma_r, n * 4 // 10 + 1), 10)[::4][:n]  # sample and hold
+    g1 = 1.0 - math.exp(-dt * 2 * math.pi * 10.0)
+    g2 = 1.0 - math.exp(-dt * 2 * math.pi * 5.0)
+    y = prev = rdot = 0.0
+    out = np.empty(n)
+    for i in range(n):
+        y += g1 * (x[i] - y)
+        rdot += g2 * ((y - prev) / dt - rdot)
+        prev = y
+        out[i] = rdot
+    want = A.yaw_accel_sigma(sigma_r, 0.01, 10.0, 5.0)
+    assert 0.8 * want <= np.std(out[1000:]) <= want
+    assert A.yaw_accel_sigma(sigma_r, 0.01, 10.0, 0.0) == 0.0
+
+
+def test_held_bound_dropped_only_when_both_wheels_disprove_it():
+    rng = np.random.default_rng(2)
+    q, meas = _inputs(rng, a_y=8.0)
+    meas[:, F.M_SLIP] = 0.0
+    ab = A.new_state()
+    first = _step(AC, q, meas, 0.004, ab).copy()
+    q[S.Q_AY] = 0.0
+    meas[:, F.M_FX_BOUND] = 0.0
+    fr_est = np.zeros((4, F.N_EF))
+    fr_est[[0, 2], F.EF_OPEN] = 1.0  # one wheel per axle at its limit: a μ-split, the other holds
+    kept = _step(AC, q, meas, 0.004, ab, fr_est).copy()
+    np.testing.assert_allclose(kept, first * (1.0 - 0.004 / AC[A.AC_DECAY]), rtol=1e-12)
+    fr_est[1, F.EF_OPEN] = 1.0  # both front wheels at their limit now: the front's held μ is gone
+    assert list(_step(AC, q, meas, 0.004, ab, fr_est)) == pytest.approx([0.0, kept[1] * (1 - 0.004)])
