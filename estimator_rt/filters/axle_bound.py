@@ -39,7 +39,9 @@ sensor noise: σ_F = ``force_noise_n`` per wheel F_x (the wheel bound's), σ_ay 
 a_o the other axle's CG distance, σ_M² = σ_F² (t_f² + t_r²) / 2 the M_x of four noisy wheel forces,
 and σ_ṙ² = 4π³ σ_r² T f_1² f_2² / (f_1 + f_2) the variance of white noise (two-sided PSD σ_r² T)
 through the r prefilter's first-order low-pass f_1, a differentiator and the ṙ low-pass f_2
-(∫ (2πf)² / ((1 + f²/f_1²)(1 + f²/f_2²)) df = 4π³ f_1² f_2² / (f_1 + f_2)).
+(∫ (2πf)² / ((1 + f²/f_1²)(1 + f²/f_2²)) df = 4π³ f_1² f_2² / (f_1 + f_2)); at 10 / 5 Hz it gives
+0.249 rad/s² where the sampled chain (10 ms samples held over 4 ms ticks) measures 0.220: it does not
+understate (``tests/test_axle_bound.py``).
 
 Hold. Like the wheel bound, the published bound holds the largest b and decays towards 0 with
 τ = ``lower_bound_decay_s``; the held value is dropped when both wheels of the axle disprove it as
