@@ -11,6 +11,7 @@ EST_Status and EST_Health every ``outputs.status_period_s``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -183,10 +184,14 @@ def largest_particles(bench: CycleBench, n_cycles: int) -> tuple[int, list[dict]
     return best, rows
 
 
-def replay_speed(cfg: Config, log_path: Path) -> dict:
-    """Offline replay of a log: wall time and the multiple of real time it ran at."""
-    t0 = time.perf_counter()
-    result = replay_file(log_path, cfg)
-    wall = time.perf_counter() - t0
+def replay_speed(cfg: Config, log_path: Path, runs: int = 3) -> dict:
+    """Offline replay of a log: wall time (the fastest of ``runs``, as the per-stage figures take
+    medians: one run on this shared VM varied 136–182× in one session) and the multiple of real
+    time it ran at."""
+    wall = math.inf
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        result = replay_file(log_path, cfg)
+        wall = min(wall, time.perf_counter() - t0)
     span = float(result.t_s[-1] - result.t_s[0])
     return {"log_s": span, "wall_s": wall, "times_real_time": span / wall, "ticks": int(result.t_s.size)}
