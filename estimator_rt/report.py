@@ -89,37 +89,49 @@ def friction_metrics(a: Aligned) -> dict[str, dict[str, float]]:
     ``max_claimed`` and ``wrong_fraction`` (|μ̂ − μ| > WRONG_BY) are over claimed ticks only,
     ``claimed_fraction`` (the availability) and ``bound_fraction`` (state 1, lower bound only)
     over all ticks with truth. ``bound_violation_fraction`` is the share of ticks whose published
-    lower bound exceeds the true μ; ``mean_bound`` the mean lower bound.
+    lower bound exceeds the true μ; ``mean_bound`` the mean lower bound. A CSV written before the
+    availability state and the lower bound existed has no ``mu_state_*`` / ``mu_lower_*``: what
+    needs them is NaN, since such a CSV says nothing about a claim.
     """
     out = {}
     for i, w in enumerate(WHEELS):
         mu = a.est[Out(Out.MU_FL + i).name.lower()]
         conf = a.est[Out(Out.MU_CONF_FL + i).name.lower()]
-        state = a.est[Out(Out.MU_STATE_FL + i).name.lower()]
-        bound = a.est[Out(Out.MU_LOWER_FL + i).name.lower()]
         truth = a.truth[f"mu_max_{w}"]
         defined = np.isfinite(truth) & np.isfinite(mu)
         err = (mu - truth)[defined]
-        claimed = defined & (state == 2)
-        err_c = (mu - truth)[claimed]
-        high = defined & (truth >= HIGH_MU)
-        low = defined & (truth < HIGH_MU)
         n = max(int(defined.sum()), 1)
-        out[w] = {
+        m = {
             "mae": mae(err),
             "max": max_abs(err),
-            "mae_claimed": mae(err_c),
-            "max_claimed": max_abs(err_c),
-            "wrong_fraction": float(np.mean(np.abs(err_c) > WRONG_BY)) if err_c.size else float("nan"),
-            "n_claimed": int(claimed.sum()),
-            "claimed_fraction": float(claimed.sum() / n),
-            "claimed_fraction_high_mu": _fraction(claimed, high),
-            "claimed_fraction_low_mu": _fraction(claimed, low),
-            "bound_fraction": float((defined & (state == 1)).sum() / n),
-            "bound_violation_fraction": float((defined & (bound > truth)).sum() / n),
-            "mean_bound": float(np.mean(bound[defined])) if defined.any() else float("nan"),
             "mean_confidence": float(np.mean(conf[defined])) if defined.any() else float("nan"),
         }
+        state = a.est.get(Out(Out.MU_STATE_FL + i).name.lower())
+        if state is None:
+            m.update(dict.fromkeys(("mae_claimed", "max_claimed", "wrong_fraction", "n_claimed",
+                                    "claimed_fraction", "claimed_fraction_high_mu",
+                                    "claimed_fraction_low_mu", "bound_fraction"), float("nan")))
+        else:
+            claimed = defined & (state == 2)
+            err_c = (mu - truth)[claimed]
+            m.update({
+                "mae_claimed": mae(err_c),
+                "max_claimed": max_abs(err_c),
+                "wrong_fraction": (float(np.mean(np.abs(err_c) > WRONG_BY)) if err_c.size
+                                   else float("nan")),
+                "n_claimed": int(claimed.sum()),
+                "claimed_fraction": float(claimed.sum() / n),
+                "claimed_fraction_high_mu": _fraction(claimed, defined & (truth >= HIGH_MU)),
+                "claimed_fraction_low_mu": _fraction(claimed, defined & (truth < HIGH_MU)),
+                "bound_fraction": float((defined & (state == 1)).sum() / n),
+            })
+        bound = a.est.get(Out(Out.MU_LOWER_FL + i).name.lower())
+        if bound is None:
+            m.update(bound_violation_fraction=float("nan"), mean_bound=float("nan"))
+        else:
+            m.update(bound_violation_fraction=float((defined & (bound > truth)).sum() / n),
+                     mean_bound=float(np.mean(bound[defined])) if defined.any() else float("nan"))
+        out[w] = m
     return out
 
 
@@ -209,8 +221,8 @@ def fmt(x: float, digits: int = 3) -> str:
     return "–" if not np.isfinite(x) else f"{x:.{digits}f}"
 
 
-def percent(x: float) -> str:
-    return "–" if not np.isfinite(x) else f"{100 * x:.1f} %"
+def percent(x: float, digits: int = 1) -> str:
+    return "–" if not np.isfinite(x) else f"{100 * x:.{digits}f} %"
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
@@ -232,8 +244,8 @@ def evaluation_table(a: Aligned) -> str:
     f = friction_metrics(a)
     rows = [
         [w.upper(), fmt(m["mae"]), fmt(m["max"]), fmt(m["mae_claimed"]), fmt(m["max_claimed"]),
-         f"{100 * m['claimed_fraction']:.0f} %", percent(m["wrong_fraction"]),
-         f"{100 * m['bound_fraction']:.0f} %", fmt(m["mean_bound"], 2), fmt(m["mean_confidence"], 2)]
+         percent(m["claimed_fraction"], 0), percent(m["wrong_fraction"]),
+         percent(m["bound_fraction"], 0), fmt(m["mean_bound"], 2), fmt(m["mean_confidence"], 2)]
         for w, m in f.items()
     ]
     parts.append(
@@ -246,17 +258,105 @@ def evaluation_table(a: Aligned) -> str:
     return "\n\n".join(parts)
 
 
+#: Colours and names of the availability states 0, 1, 2 in the plots.
+STATE_COLOURS = ("#d9d9d9", "#f0a830", "#3a9d4a")
+STATE_NAMES = ("0 not observable", "1 lower bound only", "2 estimated (μ̂ claimed)")
+#: Height of the band drawn on the allowed side of a lower bound line, as a constraint is drawn.
+BAND = 0.06
+
+
+def _claim_layers(ax, t: np.ndarray, a: Aligned, w: str, colour: str) -> None:
+    """One wheel's truth, μ̂ and lower bound as the output states them (README "Friction output").
+
+    μ̂ is drawn thick only where the state is 2 (claimed), dotted where it is held but not claimed;
+    the lower bound as a step line where the state is ≥ 1, with a band of height BAND on its
+    allowed side (μ ≥ bound). A CSV without ``mu_state_*`` / ``mu_lower_*`` (written before the
+    availability state existed) says nothing about a claim: μ̂ is drawn plainly, labelled so, and
+    no bound (``Out.MU_LOWER_*`` means something only where the state is ≥ 1).
+    """
+    name = w.upper()
+    mu = a.est[f"mu_{w}"]
+    state = a.est.get(f"mu_state_{w}")
+    lower = a.est.get(f"mu_lower_{w}")
+    ax.plot(t, a.truth[f"mu_max_{w}"], color=colour, ls="--", lw=1.0, label=f"μ_max {name} truth")
+    if state is None or lower is None:
+        ax.plot(t, mu, color=colour, lw=1.0, label=f"μ̂ {name} (no state in CSV)")
+        return
+    claimed = state == 2
+    ax.plot(t, np.where(claimed, np.nan, mu), color=colour, lw=0.9, ls=":",
+            label=f"μ̂ {name} held, not claimed")
+    ax.plot(t, np.where(claimed, mu, np.nan), color=colour, lw=2.2, label=f"μ̂ {name} claimed")
+    published = state >= 1
+    bound = np.where(published, lower, np.nan)
+    ax.plot(t, bound, color=colour, lw=1.0, drawstyle="steps-post", label=f"lower bound {name}")
+    ax.fill_between(t, bound, bound + BAND, where=published, step="post", color=colour, lw=0.0,
+                    alpha=0.25, label=f"μ {name} ≥ bound (band)")
+
+
+def _axle_bound_layer(ax, t: np.ndarray, a: Aligned, col: str, wheels: tuple[str, str]) -> None:
+    """The axle's combined-force bound, which bounds max(μ_L, μ_R) and neither wheel alone
+    (``filters.axle_bound``); 0 says nothing and is left out. Skipped for a CSV without it."""
+    bound = a.est.get(col)
+    if bound is None:
+        return
+    left, right = (w.upper() for w in wheels)
+    ax.plot(t, np.where(bound > 0, bound, np.nan), color="k", lw=1.3, drawstyle="steps-post",
+            label=f"axle bound: max(μ_{left}, μ_{right}) ≥")
+
+
+def _state_strip(ax, t: np.ndarray, a: Aligned, wheels: tuple[str, str]) -> bool:
+    """Availability state over time, one row per wheel; a NaN state counts as 0, as on the bus.
+    False (and a note in the strip) for a CSV without it."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    states = [a.est.get(f"mu_state_{w}") for w in wheels]
+    ax.set_yticks(range(len(wheels)))
+    ax.set_yticklabels([w.upper() for w in wheels], fontsize=7)
+    if any(s is None for s in states):
+        ax.text(0.5, 0.5, "no availability state in this CSV", transform=ax.transAxes,
+                ha="center", va="center", fontsize=8)
+        ax.set_ylim(len(wheels) - 0.5, -0.5)
+        return False
+    grid = np.nan_to_num(np.array(states, dtype=float), nan=0.0)
+    ax.imshow(grid, aspect="auto", interpolation="nearest", cmap=ListedColormap(STATE_COLOURS),
+              norm=BoundaryNorm([-0.5, 0.5, 1.5, 2.5], len(STATE_COLOURS)),
+              extent=(t[0], t[-1], len(wheels) - 0.5, -0.5))
+    return True
+
+
 def plot_evaluation(a: Aligned, path: str | Path, title: str = "") -> None:
-    """β̂ vs truth (with ±2σ), μ̂ per wheel with confidence vs truth, and input validity."""
+    """β̂ vs truth (with ±2σ); per axle what the friction output claims against the truth; input
+    validity.
+
+    Each axle panel shows per wheel the truth, μ̂ thick where claimed (state 2), the lower bound
+    where published (state ≥ 1) with a band on its allowed side, and the axle bound on
+    max(μ_L, μ_R); the strip below it the state per wheel. The confidence is not drawn: state 2 is
+    confidence ≥ ``claim_confidence`` (``filters.friction_pf``), so the strip already shows what
+    the confidence decides, and the state is what a consumer gets. Columns an older CSV lacks
+    (``mu_state_*``, ``mu_lower_*``, ``mu_lower_axle_*``) are
+    left out.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     from .slots import Slot
 
-    fig, axes = plt.subplots(4, 1, figsize=(11, 11), sharex=True,
-                             gridspec_kw={"height_ratios": [3, 2, 2, 1.4]})
+    fig = plt.figure(figsize=(11, 11))
+    # A fixed right margin holds the μ legends, so every panel keeps the same time axis.
+    outer = fig.add_gridspec(4, 1, height_ratios=[3, 2.8, 2.8, 1.4], left=0.11, right=0.79,
+                             top=0.965, bottom=0.05, hspace=0.18)
+    ax = fig.add_subplot(outer[0])
+    axes = [ax]
+    for k in (1, 2):
+        # Each axle's state strip sits right under its μ panel, so the two read as one.
+        inner = outer[k].subgridspec(2, 1, height_ratios=[2.4, 0.3], hspace=0.06)
+        axes += [fig.add_subplot(inner[0], sharex=ax), fig.add_subplot(inner[1], sharex=ax)]
+    axes.append(fig.add_subplot(outer[3], sharex=ax))
+    for panel in axes[:-1]:
+        panel.tick_params(labelbottom=False)
     t = a.t_s - a.t_s[0]
     ax = axes[0]
     beta = np.degrees(a.est["beta"])
@@ -270,23 +370,22 @@ def plot_evaluation(a: Aligned, path: str | Path, title: str = "") -> None:
     ax.grid(alpha=0.3)
     ax.set_title(title or "sideslip and friction estimates vs truth")
 
-    for row, wheels in ((1, (0, 1)), (2, (2, 3))):
+    for row, (axle, col, wheels) in zip((1, 3), AXLES, strict=True):
         ax = axes[row]
-        axc = ax.twinx()
-        for j, i in enumerate(wheels):
-            w = WHEELS[i]
-            c = f"C{j + 1}"
-            ax.plot(t, a.truth[f"mu_max_{w}"], color=c, ls="--", lw=1.0, label=f"μ_max {w.upper()} truth")
-            ax.plot(t, a.est[f"mu_{w}"], color=c, lw=1.0, label=f"μ̂ {w.upper()}")
-            axc.fill_between(t, 0, a.est[f"mu_conf_{w}"], color=c, alpha=0.12, step="post")
+        for j, w in enumerate(wheels):
+            _claim_layers(ax, t, a, w, ("C0", "C3")[j])
+        _axle_bound_layer(ax, t, a, col, wheels)
         ax.set_ylim(0, 1.4)
-        axc.set_ylim(0, 1.05)
-        axc.set_ylabel("confidence (shaded)", fontsize=8)
-        ax.set_ylabel("μ")
-        ax.legend(loc="upper left", fontsize=8, ncol=2)
+        ax.set_ylabel(f"μ, {axle} axle")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7, frameon=False)
         ax.grid(alpha=0.3)
+        has_state = _state_strip(axes[row + 1], t, a, wheels)
+    if has_state:
+        patches = [Patch(color=c, label=n) for c, n in zip(STATE_COLOURS, STATE_NAMES, strict=True)]
+        axes[2].legend(handles=patches, loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7,
+                       frameon=False, title="availability state", title_fontsize=7)
 
-    ax = axes[3]
+    ax = axes[5]
     bits = a.est["input_valid"].astype(np.int64)
     grid = np.array([(bits >> s.value) & 1 for s in Slot], dtype=float)
     ax.imshow(grid, aspect="auto", interpolation="nearest", cmap="RdYlGn", vmin=0, vmax=1,
@@ -295,7 +394,6 @@ def plot_evaluation(a: Aligned, path: str | Path, title: str = "") -> None:
     ax.set_yticklabels([s.name.lower() for s in Slot], fontsize=6)
     ax.set_xlabel("time [s]")
     ax.set_title("input validity (green: valid)", fontsize=9)
-    fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -107,3 +107,110 @@ def test_step_detection_times_and_withdrawal():
         assert d["bound_s"] == float("inf")  # a lower bound never shows a step down
         assert d["withdrawn_s"] == pytest.approx(0.1, abs=0.005)
     assert detection_percentiles([0.1, 0.2, 0.3, float("inf")]) == (0.2, float("inf"))
+
+
+def _claims_drive():
+    """A synthetic drive: FL claims from 0.6 s, bounds only 0.3–0.6 s, nothing before; μ = 1."""
+    t = np.arange(0.0, 1.0, 0.004)
+    truth = {"t_s": t, "beta_rad": 0 * t}
+    truth.update({f"mu_max_{w}": np.full_like(t, 1.0) for w in ("fl", "fr", "rl", "rr")})
+    state = np.where(t >= 0.6, 2.0, np.where(t >= 0.3, 1.0, 0.0))
+    cols = {"mu_lower_axle_front": np.where(t >= 0.3, 0.8, 0.0), "mu_lower_axle_rear": 0 * t}
+    for w in ("fl", "fr", "rl", "rr"):
+        cols.update({f"mu_{w}": np.full_like(t, 0.9), f"mu_conf_{w}": state / 2,
+                     f"mu_state_{w}": state, f"mu_lower_{w}": np.where(t >= 0.3, 0.5, 0.0)})
+    return t, _estimates(t, **cols), truth
+
+
+def _plotted(monkeypatch, a, tmp_path, name):
+    """plot_evaluation's figure (kept open) and the size of the PNG it wrote."""
+    import matplotlib.pyplot as plt
+
+    from estimator_rt.report import plot_evaluation
+
+    monkeypatch.setattr(plt, "close", lambda fig: None)
+    png = tmp_path / f"{name}.png"
+    plot_evaluation(a, png)
+    fig = plt.gcf()
+    monkeypatch.undo()
+    return fig, png.stat().st_size
+
+
+def _line(ax, label):
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label() == label]
+    return np.asarray(line.get_ydata(), dtype=float)
+
+
+def test_plot_draws_claims_bounds_axle_bound_and_states(monkeypatch, tmp_path):
+    plt = pytest.importorskip("matplotlib.pyplot")
+
+    t, est, truth = _claims_drive()
+    fig, size = _plotted(monkeypatch, align(est, truth), tmp_path, "claims")
+    try:
+        assert size > 10_000
+        front = next(ax for ax in fig.axes if ax.get_ylabel() == "μ, front axle")
+        claimed = _line(front, "μ̂ FL claimed")
+        assert np.all(np.isnan(claimed[t < 0.6])) and np.all(claimed[t >= 0.6] == 0.9)
+        held = _line(front, "μ̂ FL held, not claimed")
+        assert np.all(held[t < 0.6] == 0.9) and np.all(np.isnan(held[t >= 0.6]))
+        bound = _line(front, "lower bound FL")
+        assert np.all(np.isnan(bound[t < 0.3])) and np.all(bound[t >= 0.3] == 0.5)
+        axle = _line(front, "axle bound: max(μ_FL, μ_FR) ≥")
+        assert np.all(np.isnan(axle[t < 0.3])) and np.all(axle[t >= 0.3] == 0.8)
+        rear = next(ax for ax in fig.axes if ax.get_ylabel() == "μ, rear axle")
+        assert np.all(np.isnan(_line(rear, "axle bound: max(μ_RL, μ_RR) ≥")))  # 0 says nothing
+        strip = fig.axes[fig.axes.index(front) + 1]
+        (img,) = strip.get_images()
+        assert np.array_equal(img.get_array()[0], est["mu_state_fl"])
+        assert [lb.get_text() for lb in strip.get_yticklabels()] == ["FL", "FR"]
+    finally:
+        plt.close(fig)
+
+
+def _older_csv(est, tmp_path, dropped):
+    old = {k: v for k, v in est.items() if not k.startswith(dropped)}
+    path = tmp_path / "old_estimates.csv"
+    np.savetxt(path, np.column_stack(list(old.values())), delimiter=",", header=",".join(old),
+               comments="", fmt="%.17g")
+    return path
+
+
+def test_plot_and_metrics_of_a_csv_without_state_and_bounds(monkeypatch, tmp_path):
+    """An estimates CSV from before the availability state still evaluates and plots."""
+    plt = pytest.importorskip("matplotlib.pyplot")
+    from estimator_rt.offline import read_csv
+    from estimator_rt.report import evaluation_table
+
+    t, est, truth = _claims_drive()
+    a = align(read_csv(_older_csv(est, tmp_path, ("mu_state_", "mu_lower_"))), truth)
+    f = friction_metrics(a)["fl"]
+    assert f["mae"] == pytest.approx(0.1)
+    assert np.isnan(f["claimed_fraction"]) and np.isnan(f["mae_claimed"]) and np.isnan(f["mean_bound"])
+    assert "| FL | 0.100 | 0.100 | – | – | – |" in evaluation_table(a)
+    fig, size = _plotted(monkeypatch, a, tmp_path, "old")
+    try:
+        assert size > 10_000
+        front = next(ax for ax in fig.axes if ax.get_ylabel() == "μ, front axle")
+        assert np.all(_line(front, "μ̂ FL (no state in CSV)") == 0.9)
+        assert not any("bound" in ln.get_label() for ln in front.get_lines())
+        strip = fig.axes[fig.axes.index(front) + 1]
+        assert not strip.get_images()
+        assert [x.get_text() for x in strip.texts] == ["no availability state in this CSV"]
+    finally:
+        plt.close(fig)
+
+
+def test_plot_of_a_csv_without_the_axle_bound(monkeypatch, tmp_path):
+    """A CSV from before the axle bound: the wheel claims are drawn, the axle line is left out."""
+    plt = pytest.importorskip("matplotlib.pyplot")
+    from estimator_rt.offline import read_csv
+
+    t, est, truth = _claims_drive()
+    a = align(read_csv(_older_csv(est, tmp_path, ("mu_lower_axle_",))), truth)
+    fig, _ = _plotted(monkeypatch, a, tmp_path, "no_axle")
+    try:
+        front = next(ax for ax in fig.axes if ax.get_ylabel() == "μ, front axle")
+        assert np.all(_line(front, "μ̂ FL claimed")[t >= 0.6] == 0.9)
+        assert not any(ln.get_label().startswith("axle bound") for ln in front.get_lines())
+    finally:
+        plt.close(fig)
