@@ -104,7 +104,6 @@ def friction_metrics(a: Aligned) -> dict[str, dict[str, float]]:
         m = {
             "mae": mae(err),
             "max": max_abs(err),
-            "mean_confidence": float(np.mean(conf[defined])) if defined.any() else float("nan"),
         }
         state = a.est.get(Out(Out.MU_STATE_FL + i).name.lower())
         if state is None:
@@ -131,6 +130,7 @@ def friction_metrics(a: Aligned) -> dict[str, dict[str, float]]:
         else:
             m.update(bound_violation_fraction=float((defined & (bound > truth)).sum() / n),
                      mean_bound=float(np.mean(bound[defined])) if defined.any() else float("nan"))
+        m["mean_confidence"] = float(np.mean(conf[defined])) if defined.any() else float("nan")
         out[w] = m
     return out
 
