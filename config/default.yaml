@@ -126,7 +126,7 @@ friction:
   force_noise_n: 400.0
   slip_min: 0.01                   # ~5x the slip noise of 0.05 km/h wheel-speed steps at 10 m/s
   slip_uncertainty: 0.02           # ~2x the simulated v_x error rms at 10 m/s (simulator suite)
-  speed_uncertainty_m_s: 0.12      # ~1.2x the simulated v_x error rms (0.1 m/s); 0.1 let sine_steer claim mu 0.12 on dry road
+  speed_uncertainty_m_s: 0.12      # ~1.2x the simulated v_x error rms where a wheel slips > 0.02 (0.10 m/s); 0.1 let sine_steer claim mu 0.12 on dry road
   excitation_min: 2.0              # hypotheses 2 sigma apart: a single step can tell them
   excitation_hold: 1.0             # hysteresis: stays open while E >= 1; re-deciding at 2 on each sample selected noise (acceleration: slip +0.015, F_x -50 N on updated samples)
   lateral_accel_max_m_s2: 1.0      # friction circle: pure-slip model reads mu low by <= 0.02 at mu 0.3 (issue 9)
