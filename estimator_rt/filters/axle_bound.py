@@ -104,9 +104,7 @@ def _sample(axle, fx, fz, a_y, mz, delta, lateral, ac, p):
     if not (fz > 0.0 and math.isfinite(fx)):
         return 0.0
     var_x = 2.0 * ac[AC_SIGMA_F] ** 2
-    if not lateral:
-        return max(abs(fx) - ac[AC_K] * math.sqrt(var_x), 0.0) / fz
-    fy = _axle_lateral_force(axle, a_y, mz, fx, delta, p)
+    fy = _axle_lateral_force(axle, a_y, mz, fx, delta, p) if lateral else math.nan
     if not math.isfinite(fy):
         return max(abs(fx) - ac[AC_K] * math.sqrt(var_x), 0.0) / fz
     l = p[WHEELBASE]
@@ -151,8 +149,7 @@ def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
         if ok and held > 0.0:
             disproved = True
             for k in (kl, kr):
-                v = meas[k, fpf.M_SPEED]
-                slip_err = max(fc[fpf.F_SLIP_ERR], fc[fpf.F_SPEED_ERR] / v) if v > 0.0 else fc[fpf.F_SLIP_ERR]
+                slip_err = fpf._slip_error(meas[k, fpf.M_SPEED], fc)
                 if not (fr_est[k, fpf.EF_OPEN] > 0.5
                         or fpf._slips_too_much(meas[k, fpf.M_FX], meas[k, fpf.M_SLIP], meas[k, fpf.M_FZ],
                                                slip_err, held, p, fc)):

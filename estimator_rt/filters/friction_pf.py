@@ -280,6 +280,13 @@ def _sample_bound(z, fz, c):
 
 
 @njit(cache=True)
+def _slip_error(v, c):
+    """δκ of the gate and the slip tests at hub speed ``v`` [m/s]: the slip error, or the speed
+    error's share of the slip where it is larger (module docstring)."""
+    return max(c[F_SLIP_ERR], c[F_SPEED_ERR] / v) if v > 0.0 else c[F_SLIP_ERR]
+
+
+@njit(cache=True)
 def _slips_too_much(z, kappa, fz, slip_err, mu, p, c):
     """Whether the wheel slips more than a tyre with friction ``mu`` would for force z."""
     if not (z * kappa > 0.0):
@@ -308,7 +315,7 @@ def _friction_step(mu, w, tmp, idx, log_l, rng, p, c, meas, dt, est):
         v = meas[k, M_SPEED]
         ok = (meas[k, M_OK] > 0.5 and math.isfinite(z) and math.isfinite(kappa) and math.isfinite(fz)
               and v > 0.0)
-        slip_err = max(c[F_SLIP_ERR], c[F_SPEED_ERR] / v) if ok else c[F_SLIP_ERR]
+        slip_err = _slip_error(v, c)
         e = _excitation(z, kappa, fz, slip_err, p, c) if ok else 0.0
         est[k, EF_EXCITATION] = e
         e_min = c[F_EXC_HOLD] if est[k, EF_OPEN] > 0.5 else c[F_EXC_MIN]
