@@ -120,6 +120,20 @@ def test_cli_offline_evaluate_and_plot(drive, tmp_path):
     assert p.returncode == 1 and p.stderr.count("\n") == 1 and "no such file" in p.stderr
 
 
+def test_cli_demo_simulates_replays_and_plots(tmp_path):
+    """The Quick start's first command, on one short drive."""
+    pytest.importorskip("matplotlib")
+    p = subprocess.run([sys.executable, "-m", "estimator_rt.cli", "demo", "--out", str(tmp_path),
+                        "--manoeuvres", "braking_mu_step_strong"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "## braking_mu_step_strong" in p.stdout and "β RMSE" in p.stdout and "μ MAE" in p.stdout
+    png = tmp_path / "braking_mu_step_strong.png"
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    est = read_csv(tmp_path / "braking_mu_step_strong_estimates.csv")
+    assert np.any(est["mu_state_fl"] == 2)  # the drive's strong braking is claimed somewhere
+
+
 def test_fast_candump_reader_reads_what_python_can_reads(drive, tmp_path):
     from estimator_rt.offline import _candump_frames
 
