@@ -187,8 +187,11 @@ def test_progress_line_and_stop(sim_log, channel):
         t0 = time.monotonic()
         stats = play(sim_log, bus, status_stream=stream, status_every_s=0.1,
                      should_stop=lambda: time.monotonic() - t0 > 0.45)
+        elapsed_s = time.monotonic() - t0
     lines = stream.getvalue().splitlines()
-    assert stats.stopped and 0.45 < stats.wall_s < 0.7
+    # play() starts its own clock after reading the log, so its wall time is a little under ours.
+    assert stats.stopped and 0.45 < elapsed_s < 0.7
+    assert 0.3 < stats.wall_s <= elapsed_s
     assert 4 <= len(lines) <= 7
     assert lines[-1].startswith(f"replay {sim_log.name} → Virtual bus channel {channel} at 1×: pass 1, ")
     assert lines[-1].endswith(f"{stats.frames_sent} frames sent")
