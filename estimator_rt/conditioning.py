@@ -246,7 +246,6 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
 
     # Wheel speeds: keep the two newest distinct samples of each wheel for ω̇ (eq. 4).
     braking = False
-    driving = False
     for i in range(4):
         s_w = Slot.WHEEL_SPEED_FL + i
         if valid[s_w] > 0.5 and t_rx[s_w] != st[S_W_T + i]:
@@ -271,8 +270,6 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
         drive = values[s_d] if valid[s_d] > 0.5 else 0.0
         if brake_ok and values[s_b] > BRAKE_ON_N_M:
             braking = True
-        if drive > DRIVE_ON_N_M:
-            driving = True
         # The torques get the wheel speeds' low-pass so both sides of eq. (4) lag alike.
         if brake_ok:
             st[S_TB + i] = _lowpass(st[S_TB + i], values[s_b], dt, ec[EC_WHEEL_CUTOFF])
@@ -289,7 +286,6 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                                 st[S_WB_PREV + i] / p[R_S], st[S_W_DT + i], st[S_FZ + i], p)
         st[S_FX + i] = fx
         st[S_FXB + i] = fx_b
-    driving = driving and not braking
 
     # Longitudinal speed (thesis §6.2 with robust wheel selection).
     u_prev = st[S_U]
@@ -300,23 +296,20 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
     else:
         hub_y1 = math.nan
         hub_y2 = math.nan
-    # Wheel slip pulls the candidate up only when it is the slowest driven wheel: with a free
-    # wheel it is the free wheels' mean, as trustworthy as when coasting.
-    all_driven = driving
+    # Masks for the candidate, which alone decides whether slip biases it (longitudinal_speed);
+    # S_W_OK also gates each wheel's slip below.
     for i in range(4):
         s_d = Slot.DRIVE_TORQUE_FL + i
         st[S_W_OK + i] = valid[Slot.WHEEL_SPEED_FL + i]
         st[S_DRIVEN + i] = 1.0 if (valid[s_d] > 0.5 and values[s_d] > DRIVE_ON_N_M) else 0.0
-        if st[S_W_OK + i] > 0.5 and st[S_DRIVEN + i] < 0.5:
-            all_driven = False
     _corrected_wheel_speeds(st[S_W:S_W + 4], r, d1, d2, hub_y1, hub_y2, p, st[S_W_CG:S_W_CG + 4])
-    candidate = _wheel_candidate(st[S_W_CG:S_W_CG + 4], st[S_W_OK:S_W_OK + 4],
-                                 st[S_DRIVEN:S_DRIVEN + 4], braking)
+    candidate, slip_biased = _wheel_candidate(st[S_W_CG:S_W_CG + 4], st[S_W_OK:S_W_OK + 4],
+                                              st[S_DRIVEN:S_DRIVEN + 4], braking)
     ref_ok = ec[EC_USE_REF] > 0.5 and valid[Slot.REFERENCE_SPEED] > 0.5
     u_dot = a_x_now + v_hat * r
     # The wheels are low-passed: compare them with u at their instant (longitudinal_speed).
     lag = u_prev - st[S_U_LAG] if (math.isfinite(u_prev) and math.isfinite(st[S_U_LAG])) else 0.0
-    u, source = _speed_update(u_prev, candidate, lag, braking, all_driven, u_dot, ax_ok, dt,
+    u, source = _speed_update(u_prev, candidate, lag, braking, slip_biased, u_dot, ax_ok, dt,
                               values[Slot.REFERENCE_SPEED], ref_ok)
     st[S_U] = u
     if math.isfinite(u):

@@ -315,18 +315,22 @@ def corrected_wheel_speeds(w, r, d1, d2, hy1, hy2, p):
 
 
 def wheel_candidate(u_wheel, valid, driven, braking):
+    """(candidate, slip_biased); slip_biased is formed apart from the candidate's branches, as the
+    rule reads: braking, or some wheel driven (valid speed or not) and every valid wheel driven."""
     vals = [u_wheel[i] for i in range(4) if valid[i]]
     if not vals:
-        return math.nan
+        return math.nan, False
+    all_driven = not braking and any(driven) and all(driven[i] for i in range(4) if valid[i])
+    slip_biased = bool(braking or all_driven)
     if braking:
-        return max(vals)
+        return max(vals), slip_biased
     if any(driven[i] for i in range(4) if valid[i]):
         free = [u_wheel[i] for i in range(4) if valid[i] and not driven[i]]
-        return sum(free) / len(free) if free else min(vals)
+        return (sum(free) / len(free) if free else min(vals)), slip_biased
     if len(vals) >= 3:
         s = sorted(vals)
-        return sum(s[1:-1]) / (len(s) - 2)
-    return sum(vals) / len(vals)
+        return sum(s[1:-1]) / (len(s) - 2), slip_biased
+    return sum(vals) / len(vals), slip_biased
 
 
 # ------------------------------------------------------------------ simulator actuators

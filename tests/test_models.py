@@ -235,14 +235,18 @@ def test_corrected_wheel_speeds_recover_rigid_body_speed():
 
 
 def test_wheel_candidate_matches_twin():
+    seen = set()
     for _ in range(300):
         uw = RNG.uniform(5, 20, 4)
         valid = RNG.random(4) < 0.8
         driven = RNG.random(4) < 0.5
         braking = bool(RNG.random() < 0.5)
-        a = ls.wheel_candidate(uw, valid.astype(float), driven.astype(float), braking)
-        b = naive.wheel_candidate(uw, valid, driven, braking)
+        a, a_biased = ls.wheel_candidate(uw, valid.astype(float), driven.astype(float), braking)
+        b, b_biased = naive.wheel_candidate(uw, valid, driven, braking)
         assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12)
+        assert a_biased == b_biased
+        seen.add((braking, a_biased))
+    assert {(False, False), (False, True), (True, True)} <= seen  # every branch of the flag
 
 
 def test_speed_compares_low_passed_wheels_with_u_at_their_instant():
@@ -264,12 +268,28 @@ def test_speed_compares_low_passed_wheels_with_u_at_their_instant():
     assert abs(errors[1]) < 0.01
 
 
+def test_slip_biased_driven_wheels_pull_the_speed_up_only_at_a_slow():
+    """Every wheel driven and reading 5 % fast (slip): flagged, the wheels move u above the a_x
+    integral at ``A_SLOW`` at most; the same wheels unflagged (a free wheels' mean) at up to
+    ``A_FAST``, so u reaches them."""
+    dt = 0.004
+    above = []
+    for slip_biased in (True, False):
+        u_true, u = 10.0, 10.0
+        for _ in range(250):  # 1 s at 2 m/s²
+            u_true += 2.0 * dt
+            u, _ = ls.speed_update(u, 1.05 * u_true, False, slip_biased, 2.0, True, dt, math.nan, False)
+        above.append(u - u_true)
+    assert 0.0 < above[0] <= ls.A_SLOW * 1.0 + 1e-9
+    assert above[1] > 0.9 * 0.05 * u_true
+
+
 def test_speed_follows_a_x_when_all_wheels_slip_under_braking():
     dt, u_true, u = 0.004, 20.0, 20.0
     for _ in range(500):  # 2 s at −8 m/s², wheels 15 % slow (locked-ish)
         u_true -= 8.0 * dt
         cand = 0.85 * u_true
-        u, src = ls.speed_update(u, cand, True, False, -8.0, True, dt, math.nan, False)
+        u, src = ls.speed_update(u, cand, True, True, -8.0, True, dt, math.nan, False)
         assert src == ls.SOURCE_WHEELS
     assert abs(u - u_true) <= ls.A_SLOW * 2.0 + 1e-9
     # Free rolling: wheels pull a biased integral back.

@@ -22,9 +22,10 @@ reference wheel is chosen by what the wheels are doing:
 The result then corrects the integral of u̇ = a_x + v r (thesis eq. 24), with the correction
 rate bounded (``A_FAST``, ``A_SLOW``): when every wheel slips the candidate falls away from the
 integral faster than ``A_SLOW`` allows, so u follows the measured a_x instead of the wheels.
-``A_SLOW`` bounds only a candidate that slip biases: the fastest braked wheel, or the slowest
-driven one when every wheel is driven. The free wheels' mean while driving is bounded by
-``A_FAST`` both ways, as when coasting.
+``A_SLOW`` bounds only a candidate that slip biases, which ``_wheel_candidate`` returns flagged
+(``slip_biased``) so that the choice is made once: the fastest braked wheel, bounded down, or the
+slowest driven one when no valid wheel is free, bounded up. The free wheels' mean while driving
+is bounded by ``A_FAST`` both ways, as when coasting.
 
 The wheels reach this module through the estimator's low-pass (``friction.wheel_speed_cutoff_hz``,
 conditioning), so the candidate is the speed of the low-pass's instant: at 5 Hz it lags the car
@@ -51,8 +52,8 @@ from .params import TRACK_F, TRACK_R
 #: direction they can be trusted. Covers an IMU a_x bias plus road grade (each a few 0.1 m/s²).
 A_FAST = 2.0
 #: [m/s²] Largest rate in the direction that wheel slip would pull (down while braking, up while
-#: every wheel is driven): slipping wheels then barely move u, an a_x bias up to this value is
-#: still removed.
+#: every valid wheel is driven): slipping wheels then barely move u, an a_x bias up to this value
+#: is still removed.
 A_SLOW = 0.3
 #: [s] Time constant of the correction: smooths the 0.05 km/h quantisation of ESC wheel speeds.
 TAU_S = 0.1
@@ -78,7 +79,8 @@ def _corrected_wheel_speeds(w, r, delta1, delta2, hub_y1, hub_y2, p, out):
 
 @njit(cache=True)
 def _wheel_candidate(u_wheel, valid, driven, braking):
-    """Reference speed from the corrected wheels; NaN when no wheel is valid."""
+    """(reference speed [m/s], slip_biased) from the corrected wheels; (NaN, False) without a valid
+    wheel. ``slip_biased``: the candidate is one that wheel slip biases (module docstring)."""
     n = 0
     total = 0.0
     lo = math.inf
@@ -100,19 +102,22 @@ def _wheel_candidate(u_wheel, valid, driven, braking):
             n_free += 1
             free_total += x
     if n == 0:
-        return math.nan
+        return math.nan, False
     if braking:
-        return hi
+        return hi, True
     if any_driven:
-        return free_total / n_free if n_free > 0 else lo
+        if n_free > 0:
+            return free_total / n_free, False
+        return lo, True
     if n >= 3:
-        return (total - lo - hi) / (n - 2)
-    return total / n
+        return (total - lo - hi) / (n - 2), False
+    return total / n, False
 
 
 @njit(cache=True)
-def _speed_update(u_prev, candidate, lag, braking, all_driven, u_dot, u_dot_ok, dt, ref, ref_ok):
-    """(u [m/s], source) for this step; ``lag``: u − LP(u) [m/s] (module docstring)."""
+def _speed_update(u_prev, candidate, lag, braking, slip_biased, u_dot, u_dot_ok, dt, ref, ref_ok):
+    """(u [m/s], source) for this step; ``lag``: u − LP(u) [m/s]; ``slip_biased`` from
+    ``_wheel_candidate``, ``braking`` its direction (module docstring)."""
     if ref_ok:
         return ref, SOURCE_REFERENCE
     have_prev = math.isfinite(u_prev)
@@ -126,10 +131,12 @@ def _speed_update(u_prev, candidate, lag, braking, all_driven, u_dot, u_dot_ok, 
     e = (candidate + lag - pred) * min(dt / TAU_S, 1.0)
     lo = -A_FAST * dt
     hi = A_FAST * dt
-    if braking:
-        lo = -A_SLOW * dt
-    elif all_driven:
-        hi = A_SLOW * dt
+    if slip_biased:
+        # Slip makes a braked wheel slow and a driven wheel fast.
+        if braking:
+            lo = -A_SLOW * dt
+        else:
+            hi = A_SLOW * dt
     e = min(max(e, lo), hi)
     return max(pred + e, 0.0), SOURCE_WHEELS
 
@@ -145,18 +152,25 @@ def corrected_wheel_speeds(wheel_speed_m_s, yaw_rate_rad_s, delta1_rad, delta2_r
                             float(delta2_rad), float(hub_y1_m_s), float(hub_y2_m_s), params, out_m_s)
 
 
-def wheel_candidate(u_wheel_m_s, valid, driven, braking: bool) -> float:
-    """Reference wheel speed [m/s] by braking / driving state; NaN without a valid wheel."""
-    return _wheel_candidate(u_wheel_m_s, valid, driven, bool(braking))
+def wheel_candidate(u_wheel_m_s, valid, driven, braking: bool) -> tuple[float, bool]:
+    """(reference wheel speed [m/s], slip_biased) by braking / driving state; (NaN, False) without
+    a valid wheel.
+
+    ``slip_biased`` is True for the fastest wheel while braking and for the slowest driven wheel
+    when no valid wheel is free: the candidates that ``speed_update`` may move only at ``A_SLOW``.
+    """
+    candidate, slip_biased = _wheel_candidate(u_wheel_m_s, valid, driven, bool(braking))
+    return candidate, bool(slip_biased)
 
 
-def speed_update(u_prev_m_s, candidate_m_s, braking, all_driven, u_dot_m_s2, u_dot_ok, dt_s,
+def speed_update(u_prev_m_s, candidate_m_s, braking, slip_biased, u_dot_m_s2, u_dot_ok, dt_s,
                  ref_m_s, ref_ok, lag_m_s=0.0):
     """One step of the speed estimate: returns (u [m/s], source code ``SOURCE_*``).
 
-    ``all_driven``: every valid wheel carries drive torque (the candidate is the slowest);
-    ``lag_m_s``: u − LP(u), how far the low-passed wheels lag the car.
+    ``slip_biased``: as returned by ``wheel_candidate`` with the candidate; the wheels then move u
+    at most ``A_SLOW`` down while ``braking``, up otherwise. ``lag_m_s``: u − LP(u), how far the
+    low-passed wheels lag the car.
     """
     return _speed_update(float(u_prev_m_s), float(candidate_m_s), float(lag_m_s), bool(braking),
-                         bool(all_driven), float(u_dot_m_s2), bool(u_dot_ok), float(dt_s), float(ref_m_s),
+                         bool(slip_biased), float(u_dot_m_s2), bool(u_dot_ok), float(dt_s), float(ref_m_s),
                          bool(ref_ok))
