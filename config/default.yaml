@@ -129,7 +129,7 @@ friction:
   speed_uncertainty_m_s: 0.12      # ~1.2x the simulated v_x error rms where a wheel slips > 0.02 (0.10 m/s); 0.1 let sine_steer claim mu 0.12 on dry road
   excitation_min: 2.0              # hypotheses 2 sigma apart: a single step can tell them
   excitation_hold: 1.0             # hysteresis: stays open while E >= 1; re-deciding at 2 on each sample selected noise (acceleration: slip +0.015, F_x -50 N on updated samples)
-  lateral_accel_max_m_s2: 1.0      # friction circle: pure-slip model reads mu low by <= 0.02 at mu 0.3 (issue 9)
+  lateral_accel_max_m_s2: 1.0      # friction circle, on g*Fy_axle/Fz_axle (a_y in steady cornering): pure-slip model reads mu low by <= 0.02 at mu 0.3 (issue 9)
   claim_confidence: 0.5            # half-way up the confidence scale, as sideslip.friction_confidence_min
   lower_bound_sigma: 2.0           # bound holds at 2 sigma of the F_x noise (one-sided 97.7 %)
   lower_bound_decay_s: 1.0         # as confidence_decay_s: about 20 m of road at 20 m/s

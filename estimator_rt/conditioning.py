@@ -346,7 +346,6 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
         fr_meas[i, fpf.M_SLIP] = (st[S_W + i] - v_plane) / v_plane if ok else 0.0
         fr_meas[i, fpf.M_FZ] = st[S_FZ + i]
         fr_meas[i, fpf.M_OK] = 1.0 if ok else 0.0
-        fr_meas[i, fpf.M_AY] = a_y if ay_ok else math.nan
         fr_meas[i, fpf.M_SPEED] = v_plane if ok else 0.0
 
     # Sideslip filter inputs (μ is added after the friction step).

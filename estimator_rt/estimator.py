@@ -207,6 +207,7 @@ class Estimator:
         fr = self.friction
         cond._condition(inputs.value, inputs.t_rx_s, t_s, self._inp, self.params, self._ec,
                         self._st, self._valid, ss.q, ss.est, fr.meas, self.out)
+        abd._axle_lateral_step(self._ac, self.params, ss.q, fr.meas, self._st[cond.S_DT], self._ab)
         fpf._friction_step(fr.mu, fr.w, fr.tmp, fr.idx, fr.log_l, fr.rng, self.params, fr.c,
                            fr.meas, self._st[cond.S_DT], fr.est)
         abd._axle_bound_step(self._ac, fr.c, self.params, ss.q, fr.meas, fr.est, self._st[cond.S_DT],

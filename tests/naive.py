@@ -711,18 +711,22 @@ def ukf_step(x, P, d1, d2, dt, y, p, Q, R, alpha=1.0, beta=0.0, kappa=0.0):
     return m + K @ (y - mu), P - K @ S @ K.T
 
 
-def axle_bound_sample(axle, fx, fz, a_y, mz, delta, lateral, p, k, sigma_f, sigma_ay, sigma_rdot):
+def axle_lateral_force(axle, a_y, mz, fx, delta, p):
+    """F_y,axle in the wheel plane (models/mu_floor.py): m a_y* split over the axles with the moment."""
+    other = p[P.A2] if axle == 0 else p[P.A1]
+    sign = -1.0 if axle == 0 else 1.0
+    return ((p[P.MASS] * a_y * other + sign * mz) / p[P.WHEELBASE] - fx * math.sin(delta)) / math.cos(delta)
+
+
+def axle_bound_sample(axle, fx, fz, fy, delta, p, k, sigma_f, sigma_ay, sigma_rdot):
     """b = max(|(F_x, F_y)| − k σ, 0) / F_z of one axle, σ along the force (filters/axle_bound.py)."""
     if not (fz > 0 and math.isfinite(fx)):
         return 0.0
     var_x = 2 * sigma_f**2
-    if lateral:
-        other = p[P.A2] if axle == 0 else p[P.A1]
-        sign = -1.0 if axle == 0 else 1.0
-        fy = ((p[P.MASS] * a_y * other + sign * mz) / p[P.WHEELBASE] - fx * math.sin(delta)) / math.cos(delta)
-    if not lateral or not math.isfinite(fy):
+    if not math.isfinite(fy):
         return max(abs(fx) - k * math.sqrt(var_x), 0.0) / fz
     l = p[P.WHEELBASE]
+    other = p[P.A2] if axle == 0 else p[P.A1]
     var_y = ((p[P.MASS] * other * sigma_ay / l) ** 2
              + sigma_f**2 * (p[P.TRACK_F] ** 2 + p[P.TRACK_R] ** 2) / 2 / l**2
              + (p[P.J_Z] * sigma_rdot / l) ** 2 + var_x * math.sin(delta) ** 2) / math.cos(delta) ** 2
@@ -731,8 +735,8 @@ def axle_bound_sample(axle, fx, fz, a_y, mz, delta, lateral, p, k, sigma_f, sigm
     return max(f - k * math.sqrt(var), 0.0) / fz
 
 
-def axle_bound_step(ac, fc, p, q, meas, fr_est, dt, ab):
-    """One step of filters.axle_bound._axle_bound_step on copies; returns (bound (2,), new ab)."""
+def axle_lateral_step(ac, p, q, meas, dt, ab):
+    """filters.axle_bound._axle_lateral_step on copies; returns (F_y (2,), M_AY (4,), new ab)."""
     from estimator_rt.filters import axle_bound as A
     from estimator_rt.filters import friction_pf as F
     from estimator_rt.filters import sideslip_pf as S
@@ -748,13 +752,34 @@ def axle_bound_step(ac, fc, p, q, meas, fr_est, dt, ab):
         ab[A.AB_R_SEEN] = 1.0
     lateral = q[S.Q_AY_OK] > 0.5 and (r_ok or cutoff <= 0)
     mz = q[S.Q_MZ] - (p[P.J_Z] * ab[A.AB_RDOT] if cutoff > 0 else 0.0)
+    fy = np.full(2, np.nan)
+    m_ay = np.full(4, np.nan)
+    for axle in (0, 1):
+        wheels = (2 * axle, 2 * axle + 1)
+        fx = sum(meas[k, F.M_FX_BOUND] for k in wheels)
+        fz = sum(meas[k, F.M_FZ] for k in wheels)
+        if lateral:
+            fy[axle] = axle_lateral_force(axle, q[S.Q_AY], mz, fx, q[S.Q_DELTA1 + axle], p)
+        if fz > 0:
+            m_ay[list(wheels)] = p[P.GRAVITY] * fy[axle] / fz
+    ab[A.AB_FY:A.AB_FY + 2] = fy
+    return fy, m_ay, ab
+
+
+def axle_bound_step(ac, fc, p, q, meas, fr_est, dt, ab):
+    """filters.axle_bound._axle_bound_step on copies, after ``axle_lateral_step``; returns (bound, new ab)."""
+    from estimator_rt.filters import axle_bound as A
+    from estimator_rt.filters import friction_pf as F
+    from estimator_rt.filters import sideslip_pf as S
+
+    ab = np.array(ab, dtype=float)
     bound = np.zeros(2)
     for axle in (0, 1):
         wheels = (2 * axle, 2 * axle + 1)
         ok = all(meas[k, F.M_OK] > 0.5 for k in wheels)
         fx = sum(meas[k, F.M_FX_BOUND] for k in wheels)
         fz = sum(meas[k, F.M_FZ] for k in wheels)
-        b = axle_bound_sample(axle, fx, fz, q[S.Q_AY], mz, q[S.Q_DELTA1 + axle], lateral, p, ac[A.AC_K],
+        b = axle_bound_sample(axle, fx, fz, ab[A.AB_FY + axle], q[S.Q_DELTA1 + axle], p, ac[A.AC_K],
                               ac[A.AC_SIGMA_F], ac[A.AC_SIGMA_AY], ac[A.AC_SIGMA_RDOT]) if ok else 0.0
         held = ab[A.AB_HELD + axle] * (1 - min(dt / ac[A.AC_DECAY], 1.0))
         if ok and held > 0:

@@ -2,17 +2,20 @@
 
 import dataclasses
 import math
+from pathlib import Path
 
 import naive
 import numpy as np
 import pytest
 
-from estimator_rt.config import Config, FrictionConfig, VehicleConfig
+from estimator_rt.config import Config, FrictionConfig, VehicleConfig, load_config
 from estimator_rt.filters import axle_bound as A
 from estimator_rt.filters import friction_pf as F
 from estimator_rt.filters import sideslip_pf as S
 from estimator_rt.models import params as P
+from estimator_rt.models.mu_floor import _axle_lateral_force
 
+ROOT = Path(__file__).resolve().parents[1]
 PV = P.vehicle_params(VehicleConfig())
 FC = F.tuning_vector(FrictionConfig())
 AC = A.tuning_vector(FrictionConfig(), Config().sideslip.prefilter_cutoff_hz)
@@ -40,8 +43,14 @@ def _inputs(rng, a_y=None, ay_ok=True, r_ok=True, ok=(1, 1, 1, 1)):
 def _step(ac, q, meas, dt, ab, fr_est=None):
     bound = np.zeros(2)
     fr_est = np.zeros((4, F.N_EF)) if fr_est is None else fr_est
+    A._axle_lateral_step(ac, PV, q, meas, dt, ab)
     A._axle_bound_step(ac, FC, PV, q, meas, fr_est, dt, ab, bound)
     return bound
+
+
+def _sample(axle, fx, fz, a_y, mz, delta, lateral, ac):
+    fy = _axle_lateral_force(axle, a_y, mz, fx, delta, PV) if lateral else math.nan
+    return A._sample(axle, fx, fz, fy, delta, ac, PV)
 
 
 @pytest.mark.parametrize("cutoff", [0.0, 5.0])
@@ -66,8 +75,10 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
         fr_est[:, F.EF_OPEN] = rng.random(4) > 0.7
         before = ab[A.AB_HELD:A.AB_HELD + 2].copy()
         got = _step(ac, q, meas, 0.004, ab, fr_est)
+        fy, m_ay, ab_twin = naive.axle_lateral_step(ac, PV, q, meas, 0.004, ab_twin)
         want, ab_twin = naive.axle_bound_step(ac, FC, PV, q, meas, fr_est, 0.004, ab_twin)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(meas[:, F.M_AY], m_ay, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(ab, ab_twin, rtol=1e-12, atol=1e-12)
         held_dropped += int(np.any((before > 0.05) & (got < 0.5 * before)))
     assert held_dropped > 0  # the held value was disproved at least once
@@ -82,7 +93,7 @@ def test_noise_free_bound_is_the_force_over_the_load():
     fy = PV[P.MASS] * a_y * PV[P.A2] / PV[P.WHEELBASE]
 
     def b(axle, fx, mz):
-        return A._sample(axle, fx, fz, a_y, mz, 0.0, True, ac, PV)
+        return _sample(axle, fx, fz, a_y, mz, 0.0, True, ac)
 
     assert b(0, fx, 0.0) == pytest.approx(math.hypot(fx, fy) / fz, rel=1e-14)
     fy_rear = PV[P.MASS] * a_y * PV[P.A1] / PV[P.WHEELBASE]
@@ -95,7 +106,7 @@ def test_noise_free_bound_is_the_force_over_the_load():
 def test_without_a_y_only_the_longitudinal_part():
     fx, fz = -6000.0, 10000.0
     want = (abs(fx) - AC[A.AC_K] * math.sqrt(2.0) * AC[A.AC_SIGMA_F]) / fz
-    assert A._sample(0, fx, fz, 8.0, 0.0, 0.05, False, AC, PV) == pytest.approx(want, rel=1e-14)
+    assert _sample(0, fx, fz, 8.0, 0.0, 0.05, False, AC) == pytest.approx(want, rel=1e-14)
     rng = np.random.default_rng(0)
     q, meas = _inputs(rng, a_y=9.0, ay_ok=False)
     meas[:, F.M_FX_BOUND] = fx / 2
@@ -112,13 +123,13 @@ def test_sigma_grows_with_the_noise_and_holds_no_bound_for_small_forces():
     quiet = dataclasses.replace(FrictionConfig(), lateral_accel_noise_m_s2=0.0, yaw_rate_noise_rad_s=0.0)
     loud = dataclasses.replace(FrictionConfig(), lateral_accel_noise_m_s2=0.5, yaw_rate_noise_rad_s=0.1)
     ac_q, ac_l = A.tuning_vector(quiet, 10.0), A.tuning_vector(loud, 10.0)
-    b_q = A._sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_q, PV)
-    b_l = A._sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_l, PV)
+    b_q = _sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_q)
+    b_l = _sample(0, -800.0, 10000.0, 6.0, 0.0, 0.02, True, ac_l)
     assert 0.0 < b_l < b_q
     # A force within k σ of zero bounds nothing (no lateral part: σ = √2 σ_F = 566 N).
-    assert A._sample(0, 1100.0, 10000.0, 0.0, 0.0, 0.0, False, AC, PV) == 0.0
-    assert A._sample(0, 2000.0, 0.0, 6.0, 0.0, 0.0, True, AC, PV) == 0.0
-    assert A._sample(0, math.nan, 10000.0, 6.0, 0.0, 0.0, True, AC, PV) == 0.0
+    assert _sample(0, 1100.0, 10000.0, 0.0, 0.0, 0.0, False, AC) == 0.0
+    assert _sample(0, 2000.0, 0.0, 6.0, 0.0, 0.0, True, AC) == 0.0
+    assert _sample(0, math.nan, 10000.0, 6.0, 0.0, 0.0, True, AC) == 0.0
 
 
 def test_held_bound_decays_with_its_time_constant():
@@ -171,3 +182,33 @@ def test_held_bound_dropped_only_when_both_wheels_disprove_it():
     np.testing.assert_allclose(kept, first * (1.0 - 0.004 / AC[A.AC_DECAY]), rtol=1e-12)
     fr_est[1, F.EF_OPEN] = 1.0  # both front wheels at their limit now: the front's held μ is gone
     assert list(_step(AC, q, meas, 0.004, ab, fr_est)) == pytest.approx([0.0, kept[1] * (1 - 0.004)])
+
+
+def test_a_mu_split_loads_the_rear_axle_laterally_where_a_y_does_not(tmp_path):
+    """μ-split braking (left wheels on μ = 0.3, noise on): the axles' lateral forces hold the brakes'
+    yaw moment at a_y ≈ 0, so the combined-slip condition must read the axle's lateral force, not
+    a_y. The g F_y,axle / F_z,axle the friction filter gets follows the simulator's truth, and the
+    rear wheels, whose tyres carry that force, are never claimed."""
+    from estimator_rt.offline import read_csv, read_log, replay
+    from estimator_rt.sim import simulate
+
+    sim = simulate("braking_mu_split", VehicleConfig(), tmp_path, seed=0)
+    t = read_csv(sim.truth_path)
+    got, state = [], []
+
+    def on_step(est, t_tick):
+        got.append((t_tick, est.friction.meas[2, F.M_AY]))
+        state.append(est.friction.est[2:, F.EF_STATE].copy())
+
+    replay(read_log(sim.log_path), load_config(ROOT / "config" / "default.yaml"), on_step=on_step)
+    got = np.array(got)
+    k = np.clip(np.searchsorted(t["t_s"], got[:, 0]), 0, t["t_s"].size - 1)
+    truth = PV[P.GRAVITY] * np.abs(t["f_y_rl_n"] + t["f_y_rr_n"]) / (t["f_z_rl_n"] + t["f_z_rr_n"])
+    braking = (t["brake_torque_fr_n_m"][k] > 500.0) & (t["v_x_m_s"][k] > 3.0)
+    assert braking.sum() > 200
+    limit = FrictionConfig().lateral_accel_max_m_s2
+    # The body's a_y would open the gate on most of the braking, the rear axle's force on little.
+    assert np.median(np.abs(t["a_y_m_s2"][k][braking])) < limit < np.median(truth[k][braking])
+    err = np.abs(got[braking, 1]) - truth[k][braking]
+    assert np.median(np.abs(err)) < 0.3 * np.median(truth[k][braking])
+    assert not np.any(np.array(state) == F.STATE_ESTIMATED)

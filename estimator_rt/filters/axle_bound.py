@@ -63,7 +63,7 @@ import numpy as np
 from numba import njit
 
 from ..models.mu_floor import _axle_lateral_force
-from ..models.params import A1, A2, J_Z, MASS, TRACK_F, TRACK_R, WHEELBASE
+from ..models.params import A1, A2, GRAVITY, J_Z, MASS, TRACK_F, TRACK_R, WHEELBASE
 from . import friction_pf as fpf
 from . import sideslip_pf as spf
 
@@ -81,7 +81,8 @@ AB_HELD = 0  #: [-] (2) held bound, front and rear
 AB_R_PREV = 2  #: [rad/s] prefiltered r of the previous step
 AB_RDOT = 3  #: [rad/s²] low-passed ṙ
 AB_R_SEEN = 4  #: 1 once AB_R_PREV holds a valid r
-N_AB = 5
+AB_FY = 5  #: [N] (2) this step's F_y,axle, front and rear (NaN: no lateral part)
+N_AB = 7
 
 
 def yaw_accel_sigma(sigma_r: float, period_s: float, prefilter_hz: float, cutoff_hz: float) -> float:
@@ -97,14 +98,12 @@ def yaw_accel_sigma(sigma_r: float, period_s: float, prefilter_hz: float, cutoff
 
 
 @njit(cache=True)
-def _sample(axle, fx, fz, a_y, mz, delta, lateral, ac, p):
-    """b of the module docstring for one axle: forces [N], a_y* [m/s²], the moment [N·m] the
-    lateral forces hold besides m a_y* (M_x − J_z ṙ), road-wheel angle [rad]; ``lateral`` False:
-    the longitudinal part alone."""
+def _sample(axle, fx, fz, fy, delta, ac, p):
+    """b of the module docstring for one axle: forces [N] (``fy`` NaN: the longitudinal part
+    alone), road-wheel angle ``delta`` [rad]."""
     if not (fz > 0.0 and math.isfinite(fx)):
         return 0.0
     var_x = 2.0 * ac[AC_SIGMA_F] ** 2
-    fy = _axle_lateral_force(axle, a_y, mz, fx, delta, p) if lateral else math.nan
     if not math.isfinite(fy):
         return max(abs(fx) - ac[AC_K] * math.sqrt(var_x), 0.0) / fz
     l = p[WHEELBASE]
@@ -120,22 +119,42 @@ def _sample(axle, fx, fz, a_y, mz, delta, lateral, ac, p):
 
 
 @njit(cache=True)
-def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
-    """One step of both axles' bounds: ``bound`` (2,) [-] from the sideslip input ``q`` (a_y*, r,
-    M_x, δ), the friction measurements ``meas`` (4, N_M), the friction filter's tuning ``fc`` (its
-    slip test) and this step's estimate ``fr_est`` (4, N_EF; its gate state), and the state ``ab``
-    (N_AB,); step length ``dt`` [s]."""
+def _axle_lateral_step(ac, p, ss_q, meas, dt, ab):
+    """Both axles' lateral forces F_y,axle of this step into ``ab[AB_FY:]`` [N] (NaN without
+    a_y*, or without r when the ṙ term is on), from the sideslip input ``q`` (a_y*, r, M_x, δ) and
+    the bound forces of ``meas`` (4, N_M); and, for the friction filter's combined-slip condition,
+    each wheel's ``meas[k, M_AY]`` = g F_y,axle / F_z,axle [m/s²] of its axle (module docstring).
+    Runs before the friction step and ``_axle_bound_step``; step length ``dt`` [s]."""
     rdot_on = ac[AC_RDOT_CUTOFF] > 0.0
     r_ok = ss_q[spf.Q_R_OK] > 0.5
-    r = ss_q[spf.Q_R]
     if rdot_on and r_ok:
         if ab[AB_R_SEEN] > 0.5 and dt > 0.0:
             g = 1.0 - math.exp(-2.0 * math.pi * ac[AC_RDOT_CUTOFF] * dt)
-            ab[AB_RDOT] += g * ((r - ab[AB_R_PREV]) / dt - ab[AB_RDOT])
-        ab[AB_R_PREV] = r
+            ab[AB_RDOT] += g * ((ss_q[spf.Q_R] - ab[AB_R_PREV]) / dt - ab[AB_RDOT])
+        ab[AB_R_PREV] = ss_q[spf.Q_R]
         ab[AB_R_SEEN] = 1.0
     lateral = ss_q[spf.Q_AY_OK] > 0.5 and (r_ok or not rdot_on)
     jr = p[J_Z] * ab[AB_RDOT] if rdot_on else 0.0
+    for axle in range(2):
+        kl = 2 * axle
+        kr = kl + 1
+        fx = meas[kl, fpf.M_FX_BOUND] + meas[kr, fpf.M_FX_BOUND]
+        fz = meas[kl, fpf.M_FZ] + meas[kr, fpf.M_FZ]
+        fy = (_axle_lateral_force(axle, ss_q[spf.Q_AY], ss_q[spf.Q_MZ] - jr, fx, ss_q[spf.Q_DELTA1 + axle], p)
+              if lateral else math.nan)
+        ab[AB_FY + axle] = fy
+        a = p[GRAVITY] * fy / fz if fz > 0.0 else math.nan
+        meas[kl, fpf.M_AY] = a
+        meas[kr, fpf.M_AY] = a
+
+
+@njit(cache=True)
+def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
+    """One step of both axles' bounds: ``bound`` (2,) [-] from this step's lateral forces
+    (``_axle_lateral_step``, in ``ab``), the road-wheel angles of the sideslip input ``q``, the
+    friction measurements ``meas`` (4, N_M), the friction filter's tuning ``fc`` (its slip test)
+    and this step's estimate ``fr_est`` (4, N_EF; its gate state), and the state ``ab`` (N_AB,);
+    step length ``dt`` [s]."""
     decay = 1.0 - min(dt / ac[AC_DECAY], 1.0)
     for axle in range(2):
         kl = 2 * axle
@@ -143,8 +162,7 @@ def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
         ok = meas[kl, fpf.M_OK] > 0.5 and meas[kr, fpf.M_OK] > 0.5
         fx = meas[kl, fpf.M_FX_BOUND] + meas[kr, fpf.M_FX_BOUND]
         fz = meas[kl, fpf.M_FZ] + meas[kr, fpf.M_FZ]
-        b = _sample(axle, fx, fz, ss_q[spf.Q_AY], ss_q[spf.Q_MZ] - jr, ss_q[spf.Q_DELTA1 + axle],
-                    lateral, ac, p) if ok else 0.0
+        b = _sample(axle, fx, fz, ab[AB_FY + axle], ss_q[spf.Q_DELTA1 + axle], ac, p) if ok else 0.0
         held = ab[AB_HELD + axle] * decay
         if ok and held > 0.0:
             disproved = True
@@ -175,5 +193,7 @@ def tuning_vector(friction_cfg, prefilter_cutoff_hz: float) -> np.ndarray:
 
 
 def new_state() -> np.ndarray:
-    """State ``ab`` before the first step: nothing held, no r seen."""
-    return np.zeros(N_AB)
+    """State ``ab`` before the first step: nothing held, no r seen, no lateral force."""
+    ab = np.zeros(N_AB)
+    ab[AB_FY:AB_FY + 2] = math.nan
+    return ab

@@ -38,11 +38,17 @@ with the confidence of the lower bound below; large slip at a small force is as 
 speed as ice: with k = 1 the noisy wheel speeds at the start of ``sine_steer``, 4 m/s, opened
 the gate at 400–500 N, and with the hysteresis below the filter claimed μ ≈ 0.12 on dry road),
 z and κ have the same sign, E ≥ ``excitation_min`` (with hysteresis, below), and the
-combined-slip condition |a_y| ≤ ``lateral_accel_max_m_s2`` holds. The last one is there because h(μ) is the
-pure-longitudinal TMsimple force: a tyre that also carries a lateral force F_y ≈ m_i a_y reaches
-its limit at F_x,max = √((μ F_z)² − F_y²), so the filter would read √(μ² − (a_y/g)²) instead of
-μ. At |a_y| = 1 m/s² that bias is 0.02 on μ = 0.3 and 0.03 on μ = 0.2; an invalid a_y closes the
-gate.
+combined-slip condition a_y,axle ≤ ``lateral_accel_max_m_s2`` holds. The last one is there because
+h(μ) is the pure-longitudinal TMsimple force: a tyre that also carries a lateral force F_y reaches
+its limit at F_x,max = √((μ F_z)² − F_y²), so the filter would read √(μ² − (F_y/F_z)²) instead of
+μ. At F_y/F_z = 0.1 (1 m/s²) that bias is 0.02 on μ = 0.3 and 0.03 on μ = 0.2. a_y,axle =
+g |F_y,axle| / F_z,axle (``M_AY``) is the lateral force the wheel's axle delivers per its load
+(``filters.axle_bound._axle_lateral_step``: m a_y* split over the axles with the yaw moment of the
+left / right F_x and J_z ṙ). In steady cornering it is a_y; the body's a_y alone misses the force
+with which the axles hold a yaw moment: on ``braking_mu_split`` (left wheels on μ = 0.3) the rear
+tyres carry 2.4 m/s² (median, simulator truth) at a body |a_y| below 1 m/s², the rear-left wheel
+F_y/F_z = 0.17, and the filter claimed √(0.3² − 0.17²) = 0.25 for it (README). An invalid a_y*
+(or r, with the ṙ term) closes the gate.
 
 E ≥ ``excitation_min`` opens the gate; once open it stays open while E ≥ ``excitation_hold``
 and the other conditions hold. Without that hysteresis a traction-controlled wheel, whose E
@@ -129,7 +135,7 @@ M_FX = 0  #: [N] z = F_x from eq. (4)
 M_SLIP = 1  #: [-] longitudinal slip κ
 M_FZ = 2  #: [N] vertical load
 M_OK = 3  #: 1 when the three above are valid for this wheel
-M_AY = 4  #: [m/s²] lateral acceleration of the body (NaN when invalid)
+M_AY = 4  #: [m/s²] g |F_y,axle| / F_z,axle of the wheel's axle (NaN when invalid; module docstring)
 M_SPEED = 5  #: [m/s] hub speed in the wheel plane, the slip's denominator
 M_FX_BOUND = 6  #: [N] F_x from eq. (4) on the bound force's low-pass (lower bound, step-up test)
 N_M = 7
@@ -435,7 +441,8 @@ class FrictionPF:
     def step(self, fx_n, slip, fz_n, valid, dt_s: float, a_y_m_s2: float = 0.0,
              speed_m_s: float = math.inf, fx_bound_n=None) -> np.ndarray:
         """One step for all wheels; each of the first four arguments has shape (4,) (``valid``
-        boolean), ``a_y_m_s2`` is the body's lateral acceleration (NaN: invalid), ``speed_m_s``
+        boolean), ``a_y_m_s2`` the axles' lateral force per load, g |F_y,axle| / F_z,axle
+        (``M_AY``; the body's a_y in steady cornering; NaN: invalid), ``speed_m_s``
         the wheels' hub speed (scalar or (4,); inf: δκ = slip_uncertainty) and ``fx_bound_n``
         the force of the lower bound and the step-up test (None: ``fx_n``)."""
         self.meas[:, M_FX] = fx_n
