@@ -301,10 +301,10 @@ def test_step_allocates_nothing(cfg):
         assert est.step(state, clock[0]) is est.out
 
     # Kernels: numba's allocator counts one record per array argument it wraps on a call
-    # (the 6 kernels of a step take 11 + 10 + 8 + 5 + 14 + 6 = 54 arrays: the axle bound's 8 and
-    # _fill_outputs' 6 with the axle bounds; the sideslip step's 14 include its normals buffer,
-    # pointer and draw scratch and the float32 tyre scratch); any array created inside a kernel would
-    # add to that.
+    # (the 7 kernels of a step take 11 + 5 + 10 + 8 + 5 + 14 + 6 = 59 arrays: the axles' lateral
+    # forces 5, the axle bound's 8 and _fill_outputs' 6 with the axle bounds; the sideslip step's 14
+    # include its normals buffer, pointer and draw scratch and the float32 tyre scratch); any array
+    # created inside a kernel would add to that.
     from numba.core.runtime import _nrt_python, rtsys
 
     _nrt_python.memsys_enable_stats()
@@ -313,7 +313,7 @@ def test_step_allocates_nothing(cfg):
         before = rtsys.get_allocation_stats().alloc
         for _ in range(500):
             one_step()
-        assert rtsys.get_allocation_stats().alloc - before == 500 * 54
+        assert rtsys.get_allocation_stats().alloc - before == 500 * 59
     finally:
         _nrt_python.memsys_disable_stats()
     # Python side: no growth, and no transient beyond what numba's dispatcher needs to call the
