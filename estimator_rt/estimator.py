@@ -33,19 +33,25 @@ from .slots import N_SLOTS, InputState
 
 
 @njit(cache=True)
-def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin):
+def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_track, mu_track, conf_other, mu_other, mu_fixed, margin):
     """μ [-] of one wheel for the peaked grip.
 
-    Its own μ̂ where confident. Else its axle neighbour's μ̂ where that is confident (a uniform
-    road), unless this wheel's own evidence, its lower bound μ_lo or its use |F_x| / F_z, exceeds
-    that μ̂ by ``margin``: then the wheel is on higher friction than its neighbour (a μ-split) and
-    takes the fixed μ, as it does with no confident neighbour. ``fx`` is the wheel's share of the
-    axle F_x (split by load, as the grip gets it), so the use test sees the axle's average use: an
-    axle using more than its confident wheel's μ̂ allows has its other wheel on higher friction;
-    only μ_lo tells the two wheels apart within an axle.
+    Its own μ̂ where confident. Else, for a rear wheel, the μ̂ of the front wheel on its side
+    where that is confident (``conf_track``; False for a front wheel), unless this wheel's lower
+    bound μ_lo exceeds it by ``margin``: the rear wheel runs in that wheel's track a wheelbase
+    later, so on a μ-split it is the road this wheel is on. Else its axle neighbour's μ̂ where that
+    is confident (a uniform road), unless this wheel's own evidence, μ_lo or its use |F_x| / F_z,
+    exceeds that μ̂ by ``margin``: then the wheel is on higher friction than its neighbour (a
+    μ-split) and takes the fixed μ, as it does with no confident neighbour. ``fx`` is the wheel's
+    share of the axle F_x (split by load, as the grip gets it), so the use test sees the axle's
+    average use: an axle using more than its confident wheel's μ̂ allows has its other wheel on
+    higher friction; only μ_lo tells the two wheels apart within an axle, and so it alone tests the
+    track.
     """
     if conf:
         return mu_hat
+    if conf_track and not mu_lo > mu_track + margin:
+        return mu_track
     if not conf_other:
         return mu_fixed
     use = abs(fx) / fz if fz > 0.0 else 0.0
@@ -85,10 +91,14 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
         fx_r = ss_q[spf.Q_FX_FL + kr]
         fz_l = ss_q[spf.Q_FZ_FL + kl]
         fz_r = ss_q[spf.Q_FZ_FL + kr]
-        mu_l = _wheel_mu(conf_l, mu_hat_l, fr_est[kl, fpf.EF_LOWER], fx_l, fz_l, conf_r, mu_hat_r, mu_fixed,
-                         split_margin)
-        mu_r = _wheel_mu(conf_r, mu_hat_r, fr_est[kr, fpf.EF_LOWER], fx_r, fz_r, conf_l, mu_hat_l, mu_fixed,
-                         split_margin)
+        # A rear wheel's track: the front wheel on its side (none ahead of a front wheel).
+        rear = axle == 1
+        track_l = rear and from_friction and fr_est[0, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        track_r = rear and from_friction and fr_est[1, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        mu_l = _wheel_mu(conf_l, mu_hat_l, fr_est[kl, fpf.EF_LOWER], fx_l, fz_l,
+                         track_l, fr_est[0, fpf.EF_MU], conf_r, mu_hat_r, mu_fixed, split_margin)
+        mu_r = _wheel_mu(conf_r, mu_hat_r, fr_est[kr, fpf.EF_LOWER], fx_r, fz_r,
+                         track_r, fr_est[1, fpf.EF_MU], conf_l, mu_hat_l, mu_fixed, split_margin)
         if floor_on:
             # Steady-state split of m a_y* over the axles, with the axles' lateral forces also
             # holding the left / right F_x yaw moment (ṙ = 0 in eq. 1b with M_x), then into the

@@ -154,11 +154,14 @@ def wheel_mu_scale(fy, fz, fx, mu, raised, p):
     return hi
 
 
-def wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin):
-    """``estimator._wheel_mu``: own μ̂ if confident; else the confident neighbour's μ̂ unless
-    max(μ_lo, |F_x|/F_z) > that μ̂ + margin; else (or with no confident neighbour) the fixed μ."""
+def wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_track, mu_track, conf_other, mu_other, mu_fixed, margin):
+    """``estimator._wheel_mu``: own μ̂ if confident; else the confident track's (front wheel ahead)
+    μ̂ unless μ_lo > it + margin; else the confident neighbour's μ̂ unless max(μ_lo, |F_x|/F_z) >
+    that μ̂ + margin; else (or with no confident neighbour) the fixed μ."""
     if conf:
         return mu_hat
+    if conf_track and not (not math.isnan(mu_lo) and mu_lo - mu_track > margin):
+        return mu_track
     if not conf_other:
         return mu_fixed
     evidence = [v for v in (mu_lo, abs(fx) / fz if fz > 0 else 0.0) if not math.isnan(v)]

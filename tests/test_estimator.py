@@ -12,14 +12,15 @@ import pytest
 
 from estimator_rt import conditioning as cond
 from estimator_rt.config import load_config
-from estimator_rt.estimator import Estimator, _wheel_mu
+from estimator_rt.estimator import Estimator, _axle_mu, _wheel_mu
+from estimator_rt.filters import friction_pf as fpf
 from estimator_rt.filters import sideslip_pf as spf
 from estimator_rt.models import single_track
 from estimator_rt.models.params import R_S, ROLL_GRADIENT, TRACK_R, vehicle_params
 from estimator_rt.models.pitch import pitch_corrected_ax
 from estimator_rt.models.roll import _ay_star, _roll_gain_measured
 from estimator_rt.models.wheel_loads import _wheel_loads
-from estimator_rt.outputs import N_OUT, Out
+from estimator_rt.outputs import N_OUT, Out, new_outputs
 from estimator_rt.slots import N_SLOTS, InputState, Slot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -382,6 +383,32 @@ def test_missed_ticks_neither_claim_friction_nor_move_beta(tmp_path):
         assert not (states == 2).any(), f"seed {seed}: a friction claim on the dry road"
 
 
+def test_a_rear_wheel_takes_the_road_of_the_front_wheel_ahead_of_it():
+    """μ-split braking, left wheels low: the front-left is confident at 0.25, the rear-left is not
+    (its tyre carries the lateral force that holds the yaw moment, so its gate stays closed). It runs
+    in the front-left's track and takes that μ̂, although the rear axle's average use (the high
+    side's braking) is far above it; the right wheels, with nothing confident on their side, take
+    the fixed μ. No floor (a_y invalid), so the rule itself is seen."""
+    ec = cond.estimator_constants(_DEFAULT)
+    mu_fixed = _DEFAULT.sideslip.fixed_mu
+    fr_est = np.zeros((4, fpf.N_EF))
+    fr_est[0, fpf.EF_CONF], fr_est[0, fpf.EF_MU] = 1.0, 0.25
+    fr_est[:, fpf.EF_LOWER] = (0.2, 0.6, 0.15, 0.6)
+    q = np.zeros(spf.N_Q)
+    q[spf.Q_FZ_FL:spf.Q_FZ_FL + 4] = (5000.0, 5000.0, 3500.0, 3500.0)
+    q[spf.Q_FX_FL:spf.Q_FX_FL + 4] = (-2500.0, -2500.0, -1700.0, -1700.0)  # the axles' F_x split by load
+    _axle_mu(ec, PV, fr_est, q, new_outputs())
+    assert list(q[spf.Q_MU_FL:spf.Q_MU_FL + 4]) == [0.25, mu_fixed, 0.25, mu_fixed]
+    # The rear-left's own bound beyond the track's μ̂ + margin disproves it: then its axle decides.
+    fr_est[2, fpf.EF_LOWER] = 0.25 + ec[cond.EC_MU_SPLIT_MARGIN] + 0.01
+    _axle_mu(ec, PV, fr_est, q, new_outputs())
+    assert q[spf.Q_MU_FL + 2] == mu_fixed
+    # A front wheel has no track: with the rear-left confident instead, the front-left is on the fixed μ.
+    fr_est[0, fpf.EF_CONF], fr_est[2, fpf.EF_CONF], fr_est[2, fpf.EF_MU] = 0.0, 1.0, 0.25
+    _axle_mu(ec, PV, fr_est, q, new_outputs())
+    assert list(q[spf.Q_MU_FL:spf.Q_MU_FL + 4]) == [mu_fixed, mu_fixed, 0.25, mu_fixed]
+
+
 def _floor_cfg(**changes):
     """The peaked default with a fixed μ far below what the steady cornering of ``_fill`` needs."""
     return dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(
@@ -478,25 +505,39 @@ def test_track_moment_dead_band_and_paper_model(changes, want):
 
 def test_wheel_mu_tells_a_mu_split_from_a_uniform_road():
     mu_fixed, margin, fz = 1.0, 0.1, 4000.0
+    no_track = (False, 0.8)
+
+    def wheel_mu(conf, mu_hat, mu_lo, fx, conf_other, mu_other, track=no_track):
+        return _wheel_mu(conf, mu_hat, mu_lo, fx, fz, *track, conf_other, mu_other, mu_fixed, margin)
+
     # Uniform road: the neighbour's μ̂ 0.5 holds for a wheel whose evidence stays below it.
-    assert _wheel_mu(False, 0.3, 0.4, -0.5 * fz, fz, True, 0.5, mu_fixed, margin) == 0.5
+    assert wheel_mu(False, 0.3, 0.4, -0.5 * fz, True, 0.5) == 0.5
     # μ-split: this wheel's μ_lo or |F_x| / F_z beyond 0.5 + margin disproves the neighbour's road.
-    assert _wheel_mu(False, 0.3, 0.7, 0.0, fz, True, 0.5, mu_fixed, margin) == mu_fixed
-    assert _wheel_mu(False, 0.3, 0.0, -0.8 * fz, fz, True, 0.5, mu_fixed, margin) == mu_fixed
+    assert wheel_mu(False, 0.3, 0.7, 0.0, True, 0.5) == mu_fixed
+    assert wheel_mu(False, 0.3, 0.0, -0.8 * fz, True, 0.5) == mu_fixed
     # Own μ̂ when confident; the fixed μ with no confident neighbour.
-    assert _wheel_mu(True, 0.3, 0.7, -0.8 * fz, fz, True, 0.5, mu_fixed, margin) == 0.3
-    assert _wheel_mu(False, 0.3, 0.0, 0.0, fz, False, 0.5, mu_fixed, margin) == mu_fixed
+    assert wheel_mu(True, 0.3, 0.7, -0.8 * fz, True, 0.5, (True, 0.2)) == 0.3
+    assert wheel_mu(False, 0.3, 0.0, 0.0, False, 0.5) == mu_fixed
+    # A rear wheel in a confident front wheel's track takes that road before its axle neighbour's,
+    # even where the axle's use (the high side's braking) exceeds it: only its own μ_lo disproves
+    # it, and then the axle neighbour's test decides.
+    assert wheel_mu(False, 0.3, 0.2, -0.6 * fz, False, 0.5, (True, 0.25)) == 0.25
+    assert wheel_mu(False, 0.3, 0.2, -0.6 * fz, True, 1.0, (True, 0.25)) == 0.25
+    assert wheel_mu(False, 0.3, 0.4, 0.0, True, 0.5, (True, 0.25)) == 0.5
+    assert wheel_mu(False, 0.3, 0.4, 0.0, False, 0.5, (True, 0.25)) == mu_fixed
     # Bad inputs: an unknown bound or an unloaded wheel gives no evidence, no crash.
-    assert _wheel_mu(False, 0.3, math.nan, 0.0, fz, True, 0.5, mu_fixed, margin) == 0.5
-    assert _wheel_mu(False, 0.3, 0.0, -3000.0, 0.0, True, 0.5, mu_fixed, margin) == 0.5
-    assert _wheel_mu(False, 0.3, 0.0, -3000.0, math.nan, True, 0.5, mu_fixed, margin) == 0.5
+    assert wheel_mu(False, 0.3, math.nan, 0.0, True, 0.5) == 0.5
+    assert wheel_mu(False, 0.3, math.nan, 0.0, False, 0.5, (True, 0.25)) == 0.25
+    assert _wheel_mu(False, 0.3, 0.0, -3000.0, 0.0, False, 0.8, True, 0.5, mu_fixed, margin) == 0.5
+    assert _wheel_mu(False, 0.3, 0.0, -3000.0, math.nan, False, 0.8, True, 0.5, mu_fixed, margin) == 0.5
     for conf in (False, True):
         for conf_other in (False, True):
             for mu_lo in (math.nan, 0.0, 0.55, 0.65, 1.2):
                 for fx in (0.0, -1000.0, -2500.0, 3000.0):
                     for mu_other in (0.2, 0.5, 1.0):
-                        args = (conf, 0.3, mu_lo, fx, fz, conf_other, mu_other, mu_fixed, margin)
-                        assert _wheel_mu(*args) == naive.wheel_mu(*args)
+                        for track in ((False, 0.5), (True, 0.3), (True, 0.5), (True, 1.0)):
+                            args = (conf, 0.3, mu_lo, fx, fz, *track, conf_other, mu_other, mu_fixed, margin)
+                            assert _wheel_mu(*args) == naive.wheel_mu(*args)
 
 
 def test_mu_floor_takes_the_track_moment_into_the_axle_split():
