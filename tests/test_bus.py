@@ -100,14 +100,14 @@ def test_virtual_bus_failure_is_retried_and_recovers():
         assert link.recv(1.0).data == bytearray(b"\x01" * 8)
         assert link.healthy(time.monotonic_ns())
         link.bus.shutdown()  # the interface goes away under the loop
+        t0 = time.monotonic()  # before the failure, so the back-off is a lower bound on the wait
         assert link.recv(0.01) is None
         assert not link.is_open and link.failures == 1 and link.last_fault == BusFault.RECEIVE_FAILED
         assert not link.send(_frame(0x300))  # nothing is sent while closed
-        t0 = time.monotonic()
         while not link.is_open and time.monotonic() - t0 < 2.0:
             assert link.recv(0.01) is None
         waited = time.monotonic() - t0
-        assert link.is_open and link.reopens == 1 and 0.03 <= waited < 1.0
+        assert link.is_open and link.reopens == 1 and cfg.retry_initial_s <= waited < 1.0
         assert not link.healthy(time.monotonic_ns())  # the fault is held
         peer.send(_frame(0x130, b"\x02" * 8))
         assert link.recv(1.0).data == bytearray(b"\x02" * 8)
