@@ -149,7 +149,8 @@ S_TBB = 72  #: [N·m] (4) brake torque through the bound force's low-pass
 S_TDB = 76  #: [N·m] (4) drive torque through the bound force's low-pass
 S_FXB = 80  #: [N] (4) F_x per wheel from eq. (4) on those, NaN when not available
 S_U_LAG = 84  #: [m/s] u through the wheel speeds' low-pass (the instant of the filtered wheels)
-N_ST = 85
+S_MZ = 85  #: [N·m] M_x of all four wheel forces, no dead band (axles' lateral forces); NaN if one is unknown
+N_ST = 86
 
 
 @njit(cache=True)
@@ -377,12 +378,15 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
         ss_q[spf.Q_FX_FL + 2 * axle] = fx * share
         ss_q[spf.Q_FX_FL + 2 * axle + 1] = fx * (1.0 - share)
     # Shrunk by the dead band, not cut: the moment stays continuous in the wheel forces.
+    mz_track = _track_yaw_moment(st[S_FX], st[S_FX + 1], st[S_FX + 2], st[S_FX + 3], d1, d2, p)
     deadband = ec[EC_MZ_DEADBAND]
-    mz = 0.0
-    if deadband >= 0.0:
-        mz = _track_yaw_moment(st[S_FX], st[S_FX + 1], st[S_FX + 2], st[S_FX + 3], d1, d2, p)
-        mz = math.copysign(max(abs(mz) - deadband, 0.0), mz)
-    ss_q[spf.Q_MZ] = mz
+    ss_q[spf.Q_MZ] = math.copysign(max(abs(mz_track) - deadband, 0.0), mz_track) if deadband >= 0.0 else 0.0
+    # The axles' lateral forces (friction gate, axle bound) take the whole moment whatever the
+    # sideslip model, and none where a wheel's share of it is unknown: an axle left out of M_x
+    # would move its force to the other axle.
+    all_fx = (math.isfinite(st[S_FX]) and math.isfinite(st[S_FX + 1]) and math.isfinite(st[S_FX + 2])
+              and math.isfinite(st[S_FX + 3]))
+    st[S_MZ] = mz_track if all_fx else math.nan
     inputs_ok = yaw_ok and ay_ok and steer_ok and rear_ok and speed_ok
     st[S_SS_INPUTS_OK] = 1.0 if inputs_ok else 0.0
     out[Out.V_X] = u
@@ -443,4 +447,5 @@ def new_state() -> np.ndarray:
     st[S_W_T:S_W_T + 4] = np.nan
     st[S_FX:S_FX + 4] = np.nan
     st[S_FXB:S_FXB + 4] = np.nan
+    st[S_MZ] = np.nan
     return st

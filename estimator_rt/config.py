@@ -333,9 +333,11 @@ class SideslipConfig:
     #: filter and the μ floor use it: 3× its 113 N·m rms error on the handling suite, where the
     #: true moment stays below 150 N·m and the measured one is wheel-equilibrium noise.
     track_moment_deadband_n_m: float = field(default=340.0, metadata=_range(0.0, 1e5))
-    #: With ``model: peaked``, a wheel that is not confident takes its confident axle neighbour's
-    #: μ̂ unless its own lower bound μ_lo or |F_x| / F_z exceeds that μ̂ by this margin: then it
-    #: is on the higher-μ side of a μ-split and takes ``mu_fixed`` (``estimator._wheel_mu``).
+    #: With ``model: peaked``, a rear wheel that is not confident takes the confident μ̂ of the
+    #: front wheel on its side unless its own lower bound μ_lo exceeds it by this margin; else a
+    #: wheel that is not confident takes its confident axle neighbour's μ̂ unless its μ_lo or
+    #: |F_x| / F_z exceeds that μ̂ by this margin: then it is on the higher-μ side of a μ-split and
+    #: takes ``mu_fixed`` (``estimator._wheel_mu``).
     mu_split_margin: float = field(default=0.1, metadata=_range(0.0, 3.0))
     #: Which sideslip estimator runs: this particle filter, or one of the literature's
     #: (issue 7; ``sideslip_estimators.ESTIMATORS``), tuned by ``baselines``.
@@ -368,7 +370,8 @@ class FrictionConfig:
     #: through a traction-controlled phase, and a gate that re-decides on every sample updates
     #: only on samples whose noise made the slip look larger and the force smaller.
     excitation_hold: float = field(default=1.0, metadata=_range(0.0, None))
-    #: Combined-slip condition of the gate: no update above this |a_y| [m/s²], where the
+    #: Combined-slip condition of the gate: no update where the wheel's axle carries more lateral
+    #: force than this, as g |F_y,axle| / F_z,axle [m/s²] (|a_y| in steady cornering), where the
     #: pure-longitudinal tyre model would read μ low (filters/friction_pf.py, issue #9).
     lateral_accel_max_m_s2: float = field(default=1.0, metadata=_range(0.0, None))
     #: Confidence from which μ̂ is claimed as the value (availability state 2, "estimated").

@@ -4,8 +4,9 @@
 tick. It does no I/O and reads no clock: the tick time comes in as ``t_s``. Each step runs
 
 1. ``conditioning._condition``: validity, prefilters, loads, F_x, u, slips;
-2. the μ_max filter per wheel (``filters.friction_pf``) and the axle lower bounds from the
-   combined force (``filters.axle_bound``);
+2. the axles' lateral forces (``filters.axle_bound._axle_lateral_step``: the friction gate's
+   combined-slip condition), the μ_max filter per wheel (``filters.friction_pf``) and the axle
+   lower bounds from the combined force (``filters.axle_bound``);
 3. ``_axle_mu``: μ per axle for the sideslip filter's tyre saturation;
 4. the sideslip estimator ``sideslip.estimator`` selects (``sideslip_estimators``): the
    particle filter (``filters.sideslip_pf``) or one of the literature's baselines;
@@ -38,8 +39,10 @@ def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_track, mu_track, conf_other, mu_
 
     Its own μ̂ where confident. Else, for a rear wheel, the μ̂ of the front wheel on its side
     where that is confident (``conf_track``; False for a front wheel), unless this wheel's lower
-    bound μ_lo exceeds it by ``margin``: the rear wheel runs in that wheel's track a wheelbase
-    later, so on a μ-split it is the road this wheel is on. Else its axle neighbour's μ̂ where that
+    bound μ_lo exceeds it by ``margin``: the rear wheel runs in that wheel's track (inside it by
+    l²/2R in a curve, 0.24 m at R = 15 m), so on a μ-split it is on that road. The front wheel's μ̂
+    is taken as it is now, not delayed by the wheelbase, and it is as stale as any held claim
+    (confidence decays with ``friction.confidence_decay_s``). Else its axle neighbour's μ̂ where that
     is confident (a uniform road), unless this wheel's own evidence, μ_lo or its use |F_x| / F_z,
     exceeds that μ̂ by ``margin``: then the wheel is on higher friction than its neighbour (a
     μ-split) and takes the fixed μ, as it does with no confident neighbour. ``fx`` is the wheel's
@@ -64,9 +67,11 @@ def _wheel_mu(conf, mu_hat, mu_lo, fx, fz, conf_track, mu_track, conf_other, mu_
 def _axle_mu(ec, p, fr_est, ss_q, out):
     """μ per axle and per wheel. Axle: mean μ̂ of the axle's confident wheels, else the fixed μ; at
     least the margin times the least μ that carries the measured forces (``models.mu_floor``), while
-    a_y is valid. Wheel (the peaked grip): ``_wheel_mu``, the neighbour's μ̂ unless this wheel's
-    own evidence puts it on a μ-split; the floor scales the wheels that are not confident (both if
-    both are) until the per-wheel grip carries the same force, times the margin."""
+    a_y is valid. Wheel (the peaked grip): ``_wheel_mu``, a rear wheel's track (the front wheel on
+    its side) or the neighbour's μ̂ unless this wheel's own evidence puts it on a μ-split; the
+    floor scales the wheels that are not confident (both if both are) until the per-wheel grip
+    carries the same force, times the margin. The axle μ (``Q_MU1``/``Q_MU2``, the paper model's
+    saturation and the peaked shape factor B/μ^p) takes only the axle's own confident wheels."""
     margin = ec[cond.EC_MU_FLOOR_MARGIN]
     floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
     from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
@@ -217,7 +222,8 @@ class Estimator:
         fr = self.friction
         cond._condition(inputs.value, inputs.t_rx_s, t_s, self._inp, self.params, self._ec,
                         self._st, self._valid, ss.q, ss.est, fr.meas, self.out)
-        abd._axle_lateral_step(self._ac, self.params, ss.q, fr.meas, self._st[cond.S_DT], self._ab)
+        abd._axle_lateral_step(self._ac, self.params, ss.q, fr.meas, self._st[cond.S_MZ], self._st[cond.S_DT],
+                                self._ab)
         fpf._friction_step(fr.mu, fr.w, fr.tmp, fr.idx, fr.log_l, fr.rng, self.params, fr.c,
                            fr.meas, self._st[cond.S_DT], fr.est)
         abd._axle_bound_step(self._ac, fr.c, self.params, ss.q, fr.meas, fr.est, self._st[cond.S_DT],

@@ -742,7 +742,7 @@ def axle_bound_sample(axle, fx, fz, fy, delta, p, k, sigma_f, sigma_ay, sigma_rd
     return max(f - k * math.sqrt(var), 0.0) / fz
 
 
-def axle_lateral_step(ac, p, q, meas, dt, ab):
+def axle_lateral_step(ac, p, q, meas, mz, dt, ab):
     """filters.axle_bound._axle_lateral_step on copies; returns (F_y (2,), M_AY (4,), new ab)."""
     from estimator_rt.filters import axle_bound as A
     from estimator_rt.filters import friction_pf as F
@@ -755,10 +755,14 @@ def axle_lateral_step(ac, p, q, meas, dt, ab):
         if ab[A.AB_R_SEEN] > 0.5 and dt > 0:
             gain = 1 - math.exp(-2 * math.pi * cutoff * dt)
             ab[A.AB_RDOT] += gain * ((q[S.Q_R] - ab[A.AB_R_PREV]) / dt - ab[A.AB_RDOT])
+            ab[A.AB_R_AGE] += dt
         ab[A.AB_R_PREV] = q[S.Q_R]
         ab[A.AB_R_SEEN] = 1.0
-    lateral = q[S.Q_AY_OK] > 0.5 and (r_ok or cutoff <= 0)
-    mz = q[S.Q_MZ] - (p[P.J_Z] * ab[A.AB_RDOT] if cutoff > 0 else 0.0)
+    elif cutoff > 0:
+        ab[[A.AB_R_SEEN, A.AB_RDOT, A.AB_R_AGE]] = 0.0
+    settled = cutoff <= 0 or (r_ok and ab[A.AB_R_AGE] >= ac[A.AC_SETTLE])
+    lateral = q[S.Q_AY_OK] > 0.5 and math.isfinite(mz) and settled
+    mz = mz - (p[P.J_Z] * ab[A.AB_RDOT] if cutoff > 0 else 0.0)
     fy = np.full(2, np.nan)
     m_ay = np.full(4, np.nan)
     for axle in (0, 1):

@@ -40,10 +40,17 @@ def _inputs(rng, a_y=None, ay_ok=True, r_ok=True, ok=(1, 1, 1, 1)):
     return q, meas
 
 
+def _settled():
+    """A state whose r has been valid long enough for ṙ to be trusted."""
+    ab = A.new_state()
+    ab[A.AB_R_AGE] = 1.0
+    return ab
+
+
 def _step(ac, q, meas, dt, ab, fr_est=None):
     bound = np.zeros(2)
     fr_est = np.zeros((4, F.N_EF)) if fr_est is None else fr_est
-    A._axle_lateral_step(ac, PV, q, meas, dt, ab)
+    A._axle_lateral_step(ac, PV, q, meas, q[S.Q_MZ], dt, ab)
     A._axle_bound_step(ac, FC, PV, q, meas, fr_est, dt, ab, bound)
     return bound
 
@@ -60,6 +67,7 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
     ac = AC.copy()
     ac[A.AC_RDOT_CUTOFF] = cutoff
     ac[A.AC_SIGMA_RDOT] = A.yaw_accel_sigma(0.0173, 0.01, 10.0, cutoff)
+    ac[A.AC_SETTLE] = 0.012  # three steps: both the settling and the settled branches come up
     rng = np.random.default_rng(3)
     ab, ab_twin = A.new_state(), A.new_state()
     held_dropped = 0
@@ -71,11 +79,13 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
             meas[0, F.M_FZ] = 0.0
         if i % 89 == 7:
             meas[2, F.M_FX_BOUND] = math.nan
+        if i % 83 == 11:
+            q[S.Q_MZ] = math.nan  # a wheel force unknown: no M_x
         fr_est = np.zeros((4, F.N_EF))
         fr_est[:, F.EF_OPEN] = rng.random(4) > 0.7
         before = ab[A.AB_HELD:A.AB_HELD + 2].copy()
         got = _step(ac, q, meas, 0.004, ab, fr_est)
-        fy, m_ay, ab_twin = naive.axle_lateral_step(ac, PV, q, meas, 0.004, ab_twin)
+        fy, m_ay, ab_twin = naive.axle_lateral_step(ac, PV, q, meas, q[S.Q_MZ], 0.004, ab_twin)
         want, ab_twin = naive.axle_bound_step(ac, FC, PV, q, meas, fr_est, 0.004, ab_twin)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(meas[:, F.M_AY], m_ay, rtol=1e-12, atol=1e-12)
@@ -111,12 +121,12 @@ def test_without_a_y_only_the_longitudinal_part():
     q, meas = _inputs(rng, a_y=9.0, ay_ok=False)
     meas[:, F.M_FX_BOUND] = fx / 2
     meas[:, F.M_FZ] = fz / 2
-    assert _step(AC, q, meas, 0.004, A.new_state()) == pytest.approx([want, want], rel=1e-14)
+    assert _step(AC, q, meas, 0.004, _settled()) == pytest.approx([want, want], rel=1e-14)
     # With the ṙ term on, an invalid r takes the lateral part away too; a valid one gives it back.
     q[S.Q_AY_OK], q[S.Q_R_OK] = 1.0, 0.0
-    assert _step(AC, q, meas, 0.004, A.new_state()) == pytest.approx([want, want], rel=1e-14)
+    assert _step(AC, q, meas, 0.004, _settled()) == pytest.approx([want, want], rel=1e-14)
     q[S.Q_R_OK] = 1.0
-    assert np.all(_step(AC, q, meas, 0.004, A.new_state()) > want + 0.3)
+    assert np.all(_step(AC, q, meas, 0.004, _settled()) > want + 0.3)
 
 
 def test_sigma_grows_with_the_noise_and_holds_no_bound_for_small_forces():
@@ -136,7 +146,7 @@ def test_held_bound_decays_with_its_time_constant():
     rng = np.random.default_rng(1)
     q, meas = _inputs(rng, a_y=8.0)
     meas[:, F.M_SLIP] = 0.0  # no slip: the held value is never contradicted
-    ab = A.new_state()
+    ab = _settled()
     first = _step(AC, q, meas, 0.004, ab).copy()
     assert np.all(first > 0.3)
     q[S.Q_AY] = 0.0
@@ -172,7 +182,7 @@ def test_held_bound_dropped_only_when_both_wheels_disprove_it():
     rng = np.random.default_rng(2)
     q, meas = _inputs(rng, a_y=8.0)
     meas[:, F.M_SLIP] = 0.0
-    ab = A.new_state()
+    ab = _settled()
     first = _step(AC, q, meas, 0.004, ab).copy()
     q[S.Q_AY] = 0.0
     meas[:, F.M_FX_BOUND] = 0.0
@@ -184,11 +194,13 @@ def test_held_bound_dropped_only_when_both_wheels_disprove_it():
     assert list(_step(AC, q, meas, 0.004, ab, fr_est)) == pytest.approx([0.0, kept[1] * (1 - 0.004)])
 
 
-def test_a_mu_split_loads_the_rear_axle_laterally_where_a_y_does_not(tmp_path):
+@pytest.mark.parametrize("model", ["peaked", "paper"])
+def test_a_mu_split_loads_the_rear_axle_laterally_where_a_y_does_not(tmp_path, model):
     """μ-split braking (left wheels on μ = 0.3, noise on): the axles' lateral forces hold the brakes'
     yaw moment at a_y ≈ 0, so the combined-slip condition must read the axle's lateral force, not
     a_y. The g F_y,axle / F_z,axle the friction filter gets follows the simulator's truth, and the
-    rear wheels, whose tyres carry that force, are never claimed."""
+    rear wheels, whose tyres carry that force, are never claimed, whichever the sideslip model (the
+    paper's has no yaw moment of its own)."""
     from estimator_rt.offline import read_csv, read_log, replay
     from estimator_rt.sim import simulate
 
@@ -200,7 +212,9 @@ def test_a_mu_split_loads_the_rear_axle_laterally_where_a_y_does_not(tmp_path):
         got.append((t_tick, est.friction.meas[2, F.M_AY]))
         state.append(est.friction.est[2:, F.EF_STATE].copy())
 
-    replay(read_log(sim.log_path), load_config(ROOT / "config" / "default.yaml"), on_step=on_step)
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    cfg = dataclasses.replace(cfg, sideslip=dataclasses.replace(cfg.sideslip, model=model))
+    replay(read_log(sim.log_path), cfg, on_step=on_step)
     got = np.array(got)
     k = np.clip(np.searchsorted(t["t_s"], got[:, 0]), 0, t["t_s"].size - 1)
     truth = PV[P.GRAVITY] * np.abs(t["f_y_rl_n"] + t["f_y_rr_n"]) / (t["f_z_rl_n"] + t["f_z_rr_n"])
@@ -212,3 +226,42 @@ def test_a_mu_split_loads_the_rear_axle_laterally_where_a_y_does_not(tmp_path):
     err = np.abs(got[braking, 1]) - truth[k][braking]
     assert np.median(np.abs(err)) < 0.3 * np.median(truth[k][braking])
     assert not np.any(np.array(state) == F.STATE_ESTIMATED)
+
+
+def test_a_gap_in_r_is_not_read_as_yaw_acceleration():
+    """Straight road, no force at all; r is lost for 0.5 s while the car starts to yaw at 0.2 rad/s.
+    The r prefilter holds its value through the gap and then catches up with a 16 ms time
+    constant (as conditioning's does): ṙ restarts, and the axles' lateral forces stay unknown until
+    both low-passes have settled, so neither the gate quantity nor the bound reads the catch-up
+    (a difference quotient of it is 3 rad/s², 0.3 of the axle loads). An unknown M_x (a wheel's
+    force missing) leaves the lateral part unknown as well."""
+    ab = A.new_state()
+    q = np.zeros(S.N_Q)
+    q[S.Q_AY_OK] = 1.0
+    meas = np.zeros((4, F.N_M))
+    meas[:, F.M_FZ] = 4000.0
+    meas[:, F.M_OK] = 1.0
+    dt, tau = 0.004, 1.0 / (2 * math.pi * Config().sideslip.prefilter_cutoff_hz)
+    settle = AC[A.AC_SETTLE]
+    assert 0.1 < settle < 0.2
+    r_f, bounds, m_ay = 0.0, [], []
+    for i in range(int(2.5 / dt)):
+        t = i * dt
+        q[S.Q_R_OK] = float(not 1.0 <= t < 1.5)
+        if q[S.Q_R_OK]:
+            r_f += (1 - math.exp(-dt / tau)) * ((0.2 if t >= 1.5 else 0.0) - r_f)
+        q[S.Q_R] = r_f
+        bound = np.zeros(2)
+        A._axle_lateral_step(AC, PV, q, meas, 0.0, dt, ab)
+        A._axle_bound_step(AC, FC, PV, q, meas, np.zeros((4, F.N_EF)), dt, ab, bound)
+        bounds.append(bound.copy())
+        m_ay.append(meas[0, F.M_AY])
+    t = np.arange(len(m_ay)) * dt
+    m_ay = np.array(m_ay)
+    assert np.all(np.isnan(m_ay[(t >= 1.0) & (t < 1.5 + settle - dt)]))
+    after = t >= 1.5 + settle + dt
+    # Three time constants leave e^-3 (5 %) of the catch-up's 3 m/s²; the gate's limit is 1 m/s².
+    assert np.all(np.isfinite(m_ay[after])) and np.max(np.abs(m_ay[after])) < 0.16
+    assert np.max(bounds) < 0.01
+    A._axle_lateral_step(AC, PV, q, meas, math.nan, dt, ab)
+    assert np.all(np.isnan(meas[:, F.M_AY])) and np.all(np.isnan(ab[A.AB_FY:A.AB_FY + 2]))

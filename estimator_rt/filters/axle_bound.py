@@ -21,11 +21,21 @@ nothing about the low wheel, so it is published beside, never folded into, the p
 eq. 49): the lateral load transfer cancels in it, so the roll model does not enter.
 
 Transient split. The split of m a_y* over the axles holds the yaw moment: J_z ṙ = a1 F_y1 − a2 F_y2
-− M_x (sideslip-particle-filter-4ws eq. 1b with M_x), i.e. F_y1 = (m a_y* a2 − M_x + J_z ṙ) / l and
++ M_x (sideslip-particle-filter-4ws eq. 1b with M_x), i.e. F_y1 = (m a_y* a2 − M_x + J_z ṙ) / l and
 F_y2 = (m a_y* a1 + M_x − J_z ṙ) / l. The steady-state split (ṙ = 0, the μ floor's) puts J_z ṙ / l
 on the wrong axle: on the simulator's truth of ``fast_lane_change`` that overstates an axle's
 |F| by up to 3.6 kN. So ṙ is taken from the prefiltered r, differenced per step and low-passed at
-``axle_bound_yaw_accel_cutoff_hz`` (0: the steady-state split); README, "Friction output".
+``axle_bound_yaw_accel_cutoff_hz`` (0: the steady-state split); README, "Friction output". The r
+prefilter holds its value through a gap in r and then catches up, which the difference quotient
+would read as yaw acceleration (3 rad/s² after a 0.5 s gap in which r moved by 0.2 rad/s): after a
+gap ṙ starts afresh and the lateral part stays unknown for three time constants of the two
+low-passes (``settle_time``, 0.14 s at 10 / 5 Hz). M_x is the whole moment of the four wheel
+forces, not the sideslip filter's dead-banded one (``conditioning.S_MZ``), and unknown when a
+wheel's force is: leaving an axle out of M_x would move its share to the other axle.
+
+``_axle_lateral_step`` computes F_y,axle once per step, before the friction step, whose
+combined-slip condition reads it as g F_y,axle / F_z,axle (``friction_pf.M_AY``); the bound then
+uses the same value.
 
 Noise. σ is the standard deviation of |F_axle| along the force's direction, from the stated
 sensor noise: σ_F = ``force_noise_n`` per wheel F_x (the wheel bound's), σ_ay =
@@ -74,7 +84,8 @@ AC_DECAY = 2  #: [s] τ of the held bound
 AC_SIGMA_AY = 3  #: [m/s²] σ_ay
 AC_SIGMA_RDOT = 4  #: [rad/s²] σ_ṙ of the low-passed ṙ (0 without the ṙ term)
 AC_RDOT_CUTOFF = 5  #: [Hz] ṙ low-pass; 0: steady-state split
-N_AC = 6
+AC_SETTLE = 6  #: [s] after a gap in r, how long ṙ is not trusted (both low-passes settling)
+N_AC = 7
 
 # State ``ab``.
 AB_HELD = 0  #: [-] (2) held bound, front and rear
@@ -82,7 +93,8 @@ AB_R_PREV = 2  #: [rad/s] prefiltered r of the previous step
 AB_RDOT = 3  #: [rad/s²] low-passed ṙ
 AB_R_SEEN = 4  #: 1 once AB_R_PREV holds a valid r
 AB_FY = 5  #: [N] (2) this step's F_y,axle, front and rear (NaN: no lateral part)
-N_AB = 7
+AB_R_AGE = 7  #: [s] how long r has been valid without a gap
+N_AB = 8
 
 
 def yaw_accel_sigma(sigma_r: float, period_s: float, prefilter_hz: float, cutoff_hz: float) -> float:
@@ -119,28 +131,38 @@ def _sample(axle, fx, fz, fy, delta, ac, p):
 
 
 @njit(cache=True)
-def _axle_lateral_step(ac, p, ss_q, meas, dt, ab):
-    """Both axles' lateral forces F_y,axle of this step into ``ab[AB_FY:]`` [N] (NaN without
-    a_y*, or without r when the ṙ term is on), from the sideslip input ``q`` (a_y*, r, M_x, δ) and
-    the bound forces of ``meas`` (4, N_M); and, for the friction filter's combined-slip condition,
-    each wheel's ``meas[k, M_AY]`` = g F_y,axle / F_z,axle [m/s²] of its axle (module docstring).
-    Runs before the friction step and ``_axle_bound_step``; step length ``dt`` [s]."""
+def _axle_lateral_step(ac, p, ss_q, meas, mz, dt, ab):
+    """Both axles' lateral forces F_y,axle of this step into ``ab[AB_FY:]`` [N], from the sideslip
+    input ``q`` (a_y*, r, δ), the yaw moment ``mz`` [N·m] of the four wheel forces (M_x, NaN when
+    one is unknown) and the bound forces of ``meas`` (4, N_M); and, for the friction filter's
+    combined-slip condition, each wheel's ``meas[k, M_AY]`` = g F_y,axle / F_z,axle [m/s²] of its
+    axle, signed (module docstring). NaN without a_y* or M_x, and, with the ṙ term on, without r
+    or within ``AC_SETTLE`` of r coming back after a gap. Runs before the friction step and
+    ``_axle_bound_step``; step length ``dt`` [s]."""
     rdot_on = ac[AC_RDOT_CUTOFF] > 0.0
     r_ok = ss_q[spf.Q_R_OK] > 0.5
     if rdot_on and r_ok:
         if ab[AB_R_SEEN] > 0.5 and dt > 0.0:
             g = 1.0 - math.exp(-2.0 * math.pi * ac[AC_RDOT_CUTOFF] * dt)
             ab[AB_RDOT] += g * ((ss_q[spf.Q_R] - ab[AB_R_PREV]) / dt - ab[AB_RDOT])
+            ab[AB_R_AGE] += dt
         ab[AB_R_PREV] = ss_q[spf.Q_R]
         ab[AB_R_SEEN] = 1.0
-    lateral = ss_q[spf.Q_AY_OK] > 0.5 and (r_ok or not rdot_on)
+    elif rdot_on:
+        # The r prefilter holds its value through a gap and then catches up, which a difference
+        # quotient reads as yaw acceleration: start ṙ afresh and wait until both low-passes settle.
+        ab[AB_R_SEEN] = 0.0
+        ab[AB_RDOT] = 0.0
+        ab[AB_R_AGE] = 0.0
+    lateral = (ss_q[spf.Q_AY_OK] > 0.5 and math.isfinite(mz)
+               and (not rdot_on or (r_ok and ab[AB_R_AGE] >= ac[AC_SETTLE])))
     jr = p[J_Z] * ab[AB_RDOT] if rdot_on else 0.0
     for axle in range(2):
         kl = 2 * axle
         kr = kl + 1
         fx = meas[kl, fpf.M_FX_BOUND] + meas[kr, fpf.M_FX_BOUND]
         fz = meas[kl, fpf.M_FZ] + meas[kr, fpf.M_FZ]
-        fy = (_axle_lateral_force(axle, ss_q[spf.Q_AY], ss_q[spf.Q_MZ] - jr, fx, ss_q[spf.Q_DELTA1 + axle], p)
+        fy = (_axle_lateral_force(axle, ss_q[spf.Q_AY], mz - jr, fx, ss_q[spf.Q_DELTA1 + axle], p)
               if lateral else math.nan)
         ab[AB_FY + axle] = fy
         a = p[GRAVITY] * fy / fz if fz > 0.0 else math.nan
@@ -189,7 +211,19 @@ def tuning_vector(friction_cfg, prefilter_cutoff_hz: float) -> np.ndarray:
     ac[AC_RDOT_CUTOFF] = friction_cfg.axle_bound_yaw_accel_cutoff_hz
     ac[AC_SIGMA_RDOT] = yaw_accel_sigma(friction_cfg.yaw_rate_noise_rad_s, friction_cfg.imu_period_s,
                                         prefilter_cutoff_hz, friction_cfg.axle_bound_yaw_accel_cutoff_hz)
+    ac[AC_SETTLE] = settle_time(prefilter_cutoff_hz, friction_cfg.axle_bound_yaw_accel_cutoff_hz)
     return ac
+
+
+def settle_time(prefilter_hz: float, cutoff_hz: float) -> float:
+    """[s] Three time constants of the r prefilter and of the ṙ low-pass together: after a gap in r
+    the prefilter's catch-up has left ṙ to within a few per cent of its size (0.14 s at 10 / 5 Hz)."""
+    if cutoff_hz <= 0.0:
+        return 0.0
+    tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+    if prefilter_hz > 0.0:
+        tau += 1.0 / (2.0 * math.pi * prefilter_hz)
+    return 3.0 * tau
 
 
 def new_state() -> np.ndarray:

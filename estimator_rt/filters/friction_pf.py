@@ -41,14 +41,17 @@ z and κ have the same sign, E ≥ ``excitation_min`` (with hysteresis, below), 
 combined-slip condition a_y,axle ≤ ``lateral_accel_max_m_s2`` holds. The last one is there because
 h(μ) is the pure-longitudinal TMsimple force: a tyre that also carries a lateral force F_y reaches
 its limit at F_x,max = √((μ F_z)² − F_y²), so the filter would read √(μ² − (F_y/F_z)²) instead of
-μ. At F_y/F_z = 0.1 (1 m/s²) that bias is 0.02 on μ = 0.3 and 0.03 on μ = 0.2. a_y,axle =
-g |F_y,axle| / F_z,axle (``M_AY``) is the lateral force the wheel's axle delivers per its load
+μ. At F_y/F_z = 0.1 (1 m/s²) that bias is 0.02 on μ = 0.3 and 0.03 on μ = 0.2 (0.04 on
+μ = 0.15: the limit does not scale with μ). a_y,axle = g |F_y,axle| / F_z,axle (``M_AY``, stored
+signed) is the lateral force the wheel's axle delivers per its load
 (``filters.axle_bound._axle_lateral_step``: m a_y* split over the axles with the yaw moment of the
-left / right F_x and J_z ṙ). In steady cornering it is a_y; the body's a_y alone misses the force
-with which the axles hold a yaw moment: on ``braking_mu_split`` (left wheels on μ = 0.3) the rear
-tyres carry 2.4 m/s² (median, simulator truth) at a body |a_y| below 1 m/s², the rear-left wheel
-F_y/F_z = 0.17, and the filter claimed √(0.3² − 0.17²) = 0.25 for it (README). An invalid a_y*
-(or r, with the ṙ term) closes the gate.
+left / right F_x and J_z ṙ). It is the axle's mean; a wheel at its longitudinal limit carries less
+than its share, so the condition errs towards closing. In steady cornering it is a_y; the body's
+a_y alone misses the force with which the axles hold a yaw moment: on ``braking_mu_split`` (left
+wheels on μ = 0.3) the rear tyres carry 2.4 m/s² (median, simulator truth) at a body |a_y| below
+1 m/s², the rear-left wheel F_y/F_z = 0.17, and the filter claimed √(0.3² − 0.17²) = 0.25 for it
+(README). An invalid a_y*, an unknown wheel force (M_x incomplete) or, with the ṙ term (the
+default), an invalid r or one within 0.14 s of a gap closes the gate.
 
 E ≥ ``excitation_min`` opens the gate; once open it stays open while E ≥ ``excitation_hold``
 and the other conditions hold. Without that hysteresis a traction-controlled wheel, whose E
@@ -135,7 +138,7 @@ M_FX = 0  #: [N] z = F_x from eq. (4)
 M_SLIP = 1  #: [-] longitudinal slip κ
 M_FZ = 2  #: [N] vertical load
 M_OK = 3  #: 1 when the three above are valid for this wheel
-M_AY = 4  #: [m/s²] g |F_y,axle| / F_z,axle of the wheel's axle (NaN when invalid; module docstring)
+M_AY = 4  #: [m/s²] g F_y,axle / F_z,axle of the wheel's axle, signed (NaN when invalid; module docstring)
 M_SPEED = 5  #: [m/s] hub speed in the wheel plane, the slip's denominator
 M_FX_BOUND = 6  #: [N] F_x from eq. (4) on the bound force's low-pass (lower bound, step-up test)
 N_M = 7
