@@ -77,11 +77,16 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
     from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
     mu_fixed = ec[cond.EC_MU_FIXED]
     split_margin = ec[cond.EC_MU_SPLIT_MARGIN]
+    conf_min = ec[cond.EC_CONF_MIN]
+    confident = (from_friction and fr_est[0, fpf.EF_CONF] >= conf_min,
+                 from_friction and fr_est[1, fpf.EF_CONF] >= conf_min,
+                 from_friction and fr_est[2, fpf.EF_CONF] >= conf_min,
+                 from_friction and fr_est[3, fpf.EF_CONF] >= conf_min)
     for axle in range(2):
         kl = 2 * axle
         kr = kl + 1
-        conf_l = from_friction and fr_est[kl, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
-        conf_r = from_friction and fr_est[kr, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        conf_l = confident[kl]
+        conf_r = confident[kr]
         mu_hat_l = fr_est[kl, fpf.EF_MU]
         mu_hat_r = fr_est[kr, fpf.EF_MU]
         if conf_l and conf_r:
@@ -97,9 +102,8 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
         fz_l = ss_q[spf.Q_FZ_FL + kl]
         fz_r = ss_q[spf.Q_FZ_FL + kr]
         # A rear wheel's track: the front wheel on its side (none ahead of a front wheel).
-        rear = axle == 1
-        track_l = rear and from_friction and fr_est[0, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
-        track_r = rear and from_friction and fr_est[1, fpf.EF_CONF] >= ec[cond.EC_CONF_MIN]
+        track_l = axle == 1 and confident[0]
+        track_r = axle == 1 and confident[1]
         mu_l = _wheel_mu(conf_l, mu_hat_l, fr_est[kl, fpf.EF_LOWER], fx_l, fz_l,
                          track_l, fr_est[0, fpf.EF_MU], conf_r, mu_hat_r, mu_fixed, split_margin)
         mu_r = _wheel_mu(conf_r, mu_hat_r, fr_est[kr, fpf.EF_LOWER], fx_r, fz_r,
