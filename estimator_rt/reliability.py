@@ -11,6 +11,8 @@ Each part returns plain numbers that ``estimator-rt bench reliability`` puts in 
 - ``dropout_recovery``: a simulated drive replayed offline with one input message removed for a
   window; the degraded outputs during it and the time after its return until the outputs agree
   with the undisturbed replay again;
+- ``wrong_sample``: the same drive with one sealed, in-range but wrong sample (a torque, the yaw
+  rate, a wheel speed); the lower bounds on μ_max it lifts above the undisturbed replay's;
 - ``flood``: the live loop on a ``virtual`` bus while another thread sends ~4000 irrelevant
   frames/s; every cycle must still send.
 """
@@ -286,6 +288,66 @@ def dropout_recovery(cfg: Config, frames: Sequence[can.Message], message: str, t
     }
 
 
+#: [s] When the wrong samples come, in log time from start: braking on μ = 1, before the step.
+WRONG_SAMPLE_T_S = 1.3
+#: Wrong samples that pass every check (sealed, counter running, inside the DBC range), each one
+#: frame of (message, signal, value in the DBC's unit) during the braking drive's high-μ phase.
+WRONG_SAMPLES = (("BrakeTorques", "BrakeTorqueFL", 8190.0), ("BrakeTorques", "BrakeTorqueFL", 3000.0),
+                 ("IMU_Data", "YawRate", 150.0), ("WheelSpeeds", "WheelSpeedFL", 0.0))
+
+
+def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, signal: str, value: float,
+                      t_s: float) -> tuple[list[can.Message], float]:
+    """``frames`` with the first frame of ``message`` at or after ``t_s`` (log time from start)
+    carrying ``signal`` = ``value`` (DBC unit), re-sealed with its own counter; and that frame's
+    stamp."""
+    msg = find_message(load_dbcs(cfg.dbc), message)[1]
+    sig = msg.get_signal_by_name(signal)
+    t0 = frames[0].timestamp
+    i = next(i for i, m in enumerate(frames) if m.arbitration_id == msg.frame_id and m.timestamp - t0 >= t_s)
+    old = frames[i]
+    raw = msg.decode(bytes(old.data), scaling=False, decode_choices=False)
+    raw[signal] = int(round((value - float(sig.offset)) / float(sig.scale)))
+    data = bytearray(msg.encode(raw, scaling=False, strict=False))
+    seal(data, data[1] & 0x0F)
+    out = list(frames)
+    out[i] = can.Message(timestamp=old.timestamp, arbitration_id=old.arbitration_id, data=bytes(data),
+                         is_extended_id=old.is_extended_id, channel=old.channel)
+    return out, old.timestamp
+
+
+def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
+                 value: float, t_s: float, span_s: float = 2.0) -> dict:
+    """Replay ``frames`` with and without one wrong sample (``with_wrong_sample``), against the
+    simulator's ``truth`` (``offline.read_csv`` of its truth CSV).
+
+    Returns, over the ``span_s`` after the sample: the largest per-wheel and per-axle lower bounds
+    on μ_max, ``wheel_clean`` / ``wheel_wrong`` (4,) and ``axle_clean`` / ``axle_wrong`` (2,), and
+    ``false_clean_s`` / ``false_wrong_s``: how long any bound claimed more than the truth allows,
+    by over 0.05 (a wheel's μ_max; an axle's higher one).
+    """
+    from .offline import replay
+    from .outputs import MU_LOWER, MU_LOWER_AXLE
+
+    wrong, t_wrong = with_wrong_sample(cfg, frames, message, signal, value, t_s)
+    t_true = truth["t_s"]
+    mu_true = np.stack([truth[f"mu_max_{w}"] for w in ("fl", "fr", "rl", "rr")], axis=1)
+    out: dict = {"sample": f"{signal} = {value:g}"}
+    for name, run in (("clean", frames), ("wrong", wrong)):
+        res = replay(run, cfg)
+        after = (res.t_s >= t_wrong) & (res.t_s < t_wrong + span_s)
+        o = res.outputs[after]
+        mu = mu_true[np.clip(np.searchsorted(t_true, res.t_s[after]), 0, t_true.size - 1)]
+        axle_mu = np.maximum(mu[:, 0::2], mu[:, 1::2])
+        false = ((o[:, MU_LOWER] > mu + 0.05).any(axis=1)
+                 | (o[:, MU_LOWER_AXLE] > axle_mu + 0.05).any(axis=1))
+        out[f"wheel_{name}"] = o[:, MU_LOWER].max(axis=0).tolist()
+        out[f"axle_{name}"] = o[:, MU_LOWER_AXLE].max(axis=0).tolist()
+        out[f"false_{name}_s"] = float(false.sum() * cfg.loop.period_s)
+        out[f"violations_{name}"] = int(sum(output_violations(row) for row in res.outputs))
+    return out
+
+
 # ====================================================================== flood
 
 def flood(cfg: Config, seconds: float, rate_hz: float = 4000.0, channel: str = "reliability-flood") -> dict:
@@ -524,6 +586,10 @@ def _corrupt_filters(cfg: Config, frames: Sequence[can.Message], t_corrupt_s: fl
 FAULTS = ("sighup", "cache_missing", "cache_unwritable", "cache_env_unwritable")
 
 
+def _fmt_mu(values) -> str:
+    return "/".join(f"{v:.2f}" for v in values)
+
+
 def _fmt_s(x: float) -> str:
     return "never" if math.isinf(x) else f"{x:.3f} s"
 
@@ -535,7 +601,7 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
     The drive for dropouts and filter corruption is the simulator's ``braking_mu_step_strong``
     (seed 3): it brakes from 14 m/s on a μ step, so both filters are live in it.
     """
-    from .offline import read_log
+    from .offline import read_csv, read_log
     from .sim import simulate
 
     say = progress or (lambda _s: None)
@@ -560,6 +626,7 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
     say("simulating braking_mu_step_strong")
     sim = simulate("braking_mu_step_strong", cfg.vehicle, work_dir / "sim", seed=3, noise=True)
     frames = list(read_log(sim.log_path))
+    truth = read_csv(sim.truth_path)
     drops = []
     for msg in DROPOUT_MESSAGES:
         for a, b in DROPOUT_WINDOWS:
@@ -574,6 +641,17 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                          f"{_fmt_s(d['recovery_s'])}, mu {_fmt_s(d['mu_recovery_s'])}, mu used "
                          f"{_fmt_s(d['mu_used_recovery_s'])}; violations {d['violations']}"))
     res["dropouts"] = drops
+    for message, signal, value in WRONG_SAMPLES:
+        say(f"wrong sample {signal} = {value:g}")
+        w = wrong_sample(cfg, frames, truth, message, signal, value, WRONG_SAMPLE_T_S)
+        res.setdefault("wrong_samples", []).append(w)
+        rows.append((f"one wrong {signal} = {value:g} at {WRONG_SAMPLE_T_S:g} s",
+                     "sealed, counter running, inside the DBC range",
+                     f"largest lower bound in 2 s, wheels {_fmt_mu(w['wheel_wrong'])} (clean "
+                     f"{_fmt_mu(w['wheel_clean'])}), axles {_fmt_mu(w['axle_wrong'])} (clean "
+                     f"{_fmt_mu(w['axle_clean'])}); a bound above the true μ + 0.05 for "
+                     f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); "
+                     f"violations {w['violations_wrong']}"))
     say("filter corruption")
     cf = _corrupt_filters(cfg, frames, 2.5)
     res["corruption"] = cf

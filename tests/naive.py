@@ -753,9 +753,17 @@ def axle_lateral_step(ac, p, q, meas, mz, dt, ab):
     r_ok = q[S.Q_R_OK] > 0.5
     if cutoff > 0 and r_ok:
         if ab[A.AB_R_SEEN] > 0.5 and dt > 0:
-            gain = 1 - math.exp(-2 * math.pi * cutoff * dt)
-            ab[A.AB_RDOT] += gain * ((q[S.Q_R] - ab[A.AB_R_PREV]) / dt - ab[A.AB_RDOT])
-            ab[A.AB_R_AGE] += dt
+            rdot = (q[S.Q_R] - ab[A.AB_R_PREV]) / dt
+            # every tyre at the prior's highest μ: laterally on both lever arms, longitudinally on
+            # the wider half track
+            arm = 2 * p[P.A1] * p[P.A2] / p[P.WHEELBASE] + max(p[P.TRACK_F], p[P.TRACK_R]) / 2
+            if abs(rdot) > ac[A.AC_MU_MAX] * p[P.GRAVITY] * p[P.MASS] * arm / p[P.J_Z]:
+                ab[[A.AB_RDOT, A.AB_R_AGE]] = 0.0
+                ab[A.AB_R_IMPLAUSIBLE] += 1
+            else:
+                gain = 1 - math.exp(-2 * math.pi * cutoff * dt)
+                ab[A.AB_RDOT] += gain * (rdot - ab[A.AB_RDOT])
+                ab[A.AB_R_AGE] += dt
         ab[A.AB_R_PREV] = q[S.Q_R]
         ab[A.AB_R_SEEN] = 1.0
     elif cutoff > 0:
@@ -785,14 +793,17 @@ def axle_bound_step(ac, fc, p, q, meas, fr_est, dt, ab):
 
     ab = np.array(ab, dtype=float)
     bound = np.zeros(2)
+    distrusted = [fr_est[k, F.EF_DISTRUST] > 0 for k in range(4)]
+    fault_now = any(fr_est[k, F.EF_DISTRUST] >= fc[F.F_IMPLAUSIBLE_HOLD] for k in range(4))
     for axle in (0, 1):
         wheels = (2 * axle, 2 * axle + 1)
-        ok = all(meas[k, F.M_OK] > 0.5 for k in wheels)
+        ok = all(meas[k, F.M_OK] > 0.5 and not distrusted[k] for k in wheels)
         fx = sum(meas[k, F.M_FX_BOUND] for k in wheels)
         fz = sum(meas[k, F.M_FZ] for k in wheels)
-        b = axle_bound_sample(axle, fx, fz, ab[A.AB_FY + axle], q[S.Q_DELTA1 + axle], p, ac[A.AC_K],
+        fy = math.nan if any(distrusted) else ab[A.AB_FY + axle]
+        b = axle_bound_sample(axle, fx, fz, fy, q[S.Q_DELTA1 + axle], p, ac[A.AC_K],
                               ac[A.AC_SIGMA_F], ac[A.AC_SIGMA_AY], ac[A.AC_SIGMA_RDOT]) if ok else 0.0
-        held = ab[A.AB_HELD + axle] * (1 - min(dt / ac[A.AC_DECAY], 1.0))
+        held = 0.0 if fault_now else ab[A.AB_HELD + axle] * (1 - min(dt / ac[A.AC_DECAY], 1.0))
         if ok and held > 0:
             def slips(k, held=held):
                 z, kappa, load, v = meas[k, F.M_FX], meas[k, F.M_SLIP], meas[k, F.M_FZ], meas[k, F.M_SPEED]

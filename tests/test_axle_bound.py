@@ -71,9 +71,12 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
     rng = np.random.default_rng(3)
     ab, ab_twin = A.new_state(), A.new_state()
     held_dropped = 0
+    r = 0.0
     for i in range(400):
         q, meas = _inputs(rng, ay_ok=rng.random() > 0.1, r_ok=rng.random() > 0.1,
                           ok=(rng.random() > 0.05, 1, 1, rng.random() > 0.05))
+        r += rng.normal(0.0, 0.02) + (1.0 if i % 61 == 13 else 0.0)  # ṙ ~ 5 rad/s², now and then a fault
+        q[S.Q_R] = r
         if i % 97 == 5:
             meas[1, F.M_FZ] = 0.0
             meas[0, F.M_FZ] = 0.0
@@ -83,6 +86,8 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
             q[S.Q_MZ] = math.nan  # a wheel force unknown: no M_x
         fr_est = np.zeros((4, F.N_EF))
         fr_est[:, F.EF_OPEN] = rng.random(4) > 0.7
+        if i % 71 in (3, 4):  # a wheel's force implausible this step, then still distrusted
+            fr_est[i % 4, F.EF_DISTRUST] = FC[F.F_IMPLAUSIBLE_HOLD] - 0.004 * (i % 71 - 3)
         before = ab[A.AB_HELD:A.AB_HELD + 2].copy()
         got = _step(ac, q, meas, 0.004, ab, fr_est)
         fy, m_ay, ab_twin = naive.axle_lateral_step(ac, PV, q, meas, q[S.Q_MZ], 0.004, ab_twin)
@@ -92,6 +97,7 @@ def test_kernel_matches_twin_over_a_drive(cutoff):
         np.testing.assert_allclose(ab, ab_twin, rtol=1e-12, atol=1e-12)
         held_dropped += int(np.any((before > 0.05) & (got < 0.5 * before)))
     assert held_dropped > 0  # the held value was disproved at least once
+    assert ab[A.AB_R_IMPLAUSIBLE] >= 5 if cutoff > 0 else ab[A.AB_R_IMPLAUSIBLE] == 0  # no ṙ, no ṙ test
 
 
 def test_noise_free_bound_is_the_force_over_the_load():
@@ -265,3 +271,37 @@ def test_a_gap_in_r_is_not_read_as_yaw_acceleration():
     assert np.max(bounds) < 0.01
     A._axle_lateral_step(AC, PV, q, meas, math.nan, dt, ab)
     assert np.all(np.isnan(meas[:, F.M_AY])) and np.all(np.isnan(ab[A.AB_FY:A.AB_FY + 2]))
+
+
+def test_a_yaw_rate_fault_is_not_read_as_yaw_acceleration():
+    """One IMU sample of r = 150 °/s in steady braking (a sealed but wrong frame, issue #9 audit):
+    its step in the prefiltered r is a yaw acceleration no tyres can give the car (every tyre at
+    μ = mu_max: 20.9 rad/s² for the reference car), so ṙ restarts and the lateral part stays
+    unknown while it settles, as after a gap; J_z ṙ of the fault would have lifted the axle
+    bounds to 2.7 / 1.8 (measured before the check). Real yaw accelerations pass."""
+    most = AC[A.AC_MU_MAX] * PV[P.GRAVITY] * PV[P.MASS] / PV[P.J_Z] * (
+        2 * PV[P.A1] * PV[P.A2] / PV[P.WHEELBASE] + max(PV[P.TRACK_F], PV[P.TRACK_R]) / 2)
+    assert 15.0 < most < 30.0
+    dt, tau = 0.004, 1.0 / (2 * math.pi * Config().sideslip.prefilter_cutoff_hz)
+    for peak, faults in ((math.radians(150.0), 1), (0.02, 0)):  # 0.02 rad/s for 4 ms: ṙ ≈ 1.5 rad/s²
+        ab = _settled()
+        q = np.zeros(S.N_Q)
+        q[S.Q_AY_OK] = q[S.Q_R_OK] = 1.0
+        meas = np.zeros((4, F.N_M))
+        meas[:, F.M_FZ] = 4000.0
+        meas[:, F.M_FX_BOUND] = meas[:, F.M_FX] = -1500.0
+        meas[:, F.M_OK] = 1.0
+        r_f, bounds, lateral = 0.0, [], []
+        for i in range(int(1.0 / dt)):
+            r_raw = peak if 100 <= i < 101 else 0.0
+            r_f += (1 - math.exp(-dt / tau)) * (r_raw - r_f)
+            q[S.Q_R] = r_f
+            bound = np.zeros(2)
+            A._axle_lateral_step(AC, PV, q, meas, 0.0, dt, ab)
+            A._axle_bound_step(AC, FC, PV, q, meas, np.zeros((4, F.N_EF)), dt, ab, bound)
+            bounds.append(bound.copy())
+            lateral.append(math.isfinite(ab[A.AB_FY]))
+        assert (ab[A.AB_R_IMPLAUSIBLE] > 0) == (faults > 0)  # counts the steps: rise and fall of the spike
+        # 1.5 kN per wheel on 4 kN, and nothing else: the bound is that force's, before and after.
+        assert np.max(bounds) < 0.45 and np.max(bounds[150:]) == pytest.approx(np.max(bounds[:100]), abs=0.01)
+        assert all(lateral) == (faults == 0)

@@ -416,6 +416,50 @@ def test_friction_bound_and_step_up_test_read_the_bound_force_not_the_slip_force
             np.testing.assert_allclose(est[:, fpf.EF_LOWER], bound)
 
 
+def test_friction_implausible_force_is_distrusted_and_lifts_nothing():
+    """A force no tyre on the prior's highest μ transmits (a sealed but wrong torque or wheel-speed
+    sample, issue #9 audit): the wheel's measurement is distrusted for the hold time, what the
+    fault's first samples lifted below the ceiling goes, and it is counted once per fault."""
+    cfg = FrictionConfig()
+    pf = FrictionPF(cfg, PV)
+    r = np.random.default_rng(10)
+    est = _strong(pf, 0.9, 250, r)
+    assert np.all(est[:, fpf.EF_STATE] == fpf.STATE_ESTIMATED)
+    hold = fpf.implausible_hold_time(cfg)
+    slowest = min(cfg.wheel_speed_cutoff_hz, cfg.bound_force_cutoff_hz)
+    assert hold == pytest.approx(5.0 / (2 * math.pi * slowest))
+    z, k, fz = _braking_measurement(0.9, -0.1)
+    ceiling = fz * cfg.mu_max * (1 + PV[P.TM_DEGRESSION] * (fz - PV[P.FZ_NOM])) \
+        + cfg.lower_bound_sigma * cfg.force_noise_n
+    # Wheel 0: its first sample of the fault below the ceiling lifts its bound, as any force would.
+    fx = np.full(4, z)
+    fx[0] = -0.95 * ceiling
+    est = pf.step(fx, np.full(4, k), np.full(4, fz), np.ones(4), DT)
+    assert est[0, fpf.EF_LOWER] > 0.95 and est[0, fpf.EF_DISTRUST] == 0.0
+    for n in range(3):  # the fault rises above the ceiling and stays there 3 steps
+        fx[0] = -(1.5 + n) * ceiling
+        est = pf.step(fx, np.full(4, k), np.full(4, fz), np.ones(4), DT)
+        assert est[0, fpf.EF_DISTRUST] == hold and est[0, fpf.EF_IMPLAUSIBLE] == 1
+        assert est[0, fpf.EF_LOWER] == 0.0 and est[0, fpf.EF_CONF] == 0.0 and not est[0, fpf.EF_UPDATED]
+        assert est[0, fpf.EF_STATE] == fpf.STATE_NOT_OBSERVABLE
+    np.testing.assert_array_equal(est[1:, fpf.EF_IMPLAUSIBLE], 0)  # the other wheels go on
+    assert np.all(est[1:, fpf.EF_STATE] == fpf.STATE_ESTIMATED)
+    # Back to a plausible force: still distrusted until the hold has run out, then used again.
+    fx[0] = z
+    steps = 0
+    while est[0, fpf.EF_DISTRUST] > 0.0:
+        est = pf.step(fx, np.full(4, k), np.full(4, fz), np.ones(4), DT)
+        assert est[0, fpf.EF_LOWER] == 0.0 or est[0, fpf.EF_DISTRUST] == 0.0
+        steps += 1
+    assert steps == math.ceil(hold / DT - 1e-9)
+    assert est[0, fpf.EF_LOWER] > 0.0 and est[0, fpf.EF_UPDATED] == 1.0
+    # The bound force alone can be the implausible one (it low-passes the torques less).
+    est = pf.step(np.full(4, z), np.full(4, k), np.full(4, fz), np.ones(4), DT,
+                  fx_bound_n=np.full(4, -2 * ceiling))
+    assert np.all(est[:, fpf.EF_DISTRUST] == hold)
+    np.testing.assert_array_equal(est[:, fpf.EF_IMPLAUSIBLE], [2, 1, 1, 1])
+
+
 def test_normal_buffer_gives_the_stream_in_order_whenever_it_is_refilled():
     ref = np.empty(5000)
     rng.fill_normal(rng.new_state(11), ref)

@@ -21,7 +21,7 @@ from estimator_rt.filters import friction_pf as fpf
 from estimator_rt.filters.sideslip_pf import E_REINIT
 from estimator_rt.io.codec import InputDecoder
 from estimator_rt.io.dbc import load_dbcs
-from estimator_rt.offline import read_log
+from estimator_rt.offline import read_csv, read_log
 from estimator_rt.outputs import Out, new_outputs
 from estimator_rt.sim import simulate
 from estimator_rt.slots import InputState
@@ -34,9 +34,13 @@ MAPPED = [(0x130, 8), (0xC2, 8), (0xC4, 4), (0x1A0, 8), (0x1B0, 8), (0x1B4, 8), 
 
 
 @pytest.fixture(scope="module")
-def braking_frames(tmp_path_factory):
-    sim = simulate("braking_mu_step_strong", CFG.vehicle, tmp_path_factory.mktemp("sim"), seed=3)
-    return list(read_log(sim.log_path))
+def braking_drive(tmp_path_factory):
+    return simulate("braking_mu_step_strong", CFG.vehicle, tmp_path_factory.mktemp("sim"), seed=3)
+
+
+@pytest.fixture(scope="module")
+def braking_frames(braking_drive):
+    return list(read_log(braking_drive.log_path))
 
 
 # ------------------------------------------------------------------ output invariants
@@ -104,6 +108,23 @@ def test_each_input_dropout_recovers_within_one_second(braking_frames, message):
     assert r["recovery_s"] < 1.0 and r["mu_recovery_s"] < 1.0 and r["violations"] == 0, r
     if message in ("IMU_Data", "WheelSpeeds", "SteeringAngle"):
         assert r["sideslip_valid_during"] == 0.0  # needed by the sideslip estimate: flagged invalid
+
+
+@pytest.mark.parametrize("message, signal, value", [("BrakeTorques", "BrakeTorqueFL", 8190.0),
+                                                    ("IMU_Data", "YawRate", 150.0)])
+def test_one_wrong_sample_past_every_check_claims_no_more_friction(braking_drive, braking_frames,
+                                                                   message, signal, value):
+    """A sealed, in-range, wrong sample while braking on μ = 1: before the plausibility tests the
+    brake torque lifted the front-left bound to 2.2 and the yaw rate an axle bound to 5.3 on this
+    drive. Now no bound rises past the undisturbed replay's, and no bound claims more than
+    the true μ for longer than it does anyway (the μ step's 0.09 s)."""
+    w = rel.wrong_sample(CFG, braking_frames, read_csv(braking_drive.truth_path), message, signal, value,
+                         rel.WRONG_SAMPLE_T_S)
+    assert max(w["wheel_clean"]) > 0.8  # the brakes are on
+    assert max(w["wheel_wrong"]) <= max(w["wheel_clean"]) + 0.02
+    assert max(w["axle_wrong"]) <= max(w["axle_clean"]) + 0.02
+    assert w["false_wrong_s"] <= w["false_clean_s"] < 0.15
+    assert w["violations_wrong"] == 0
 
 
 def test_non_finite_filters_reinitialise_count_and_recover(braking_frames):

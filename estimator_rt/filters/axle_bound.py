@@ -65,6 +65,19 @@ the wheels' own bounds had restarted (README, "Friction output").
 With a_y* invalid (or, with the ṙ term, r invalid) the sample is the longitudinal part alone,
 b = max(|F_x,axle| − k √2 σ_F, 0) / F_z,axle, which the same chain bounds; with either wheel's F_x
 invalid the sample is 0 and the held value decays.
+
+Faults. A yaw-rate sample that is sealed and wrong (one IMU frame of 150 °/s) steps the
+prefiltered r, and J_z ṙ of that step lifted the axle bounds to 2.7 / 1.8. No car yaws faster
+than its tyres turn it: with every tyre at μ = ``mu_max`` (``AC_MU_MAX``), laterally on both
+axles' lever arms and longitudinally on the wider half track,
+
+    |ṙ| ≤ μ_max g m (2 a1 a2 / l + max(t_f, t_r) / 2) / J_z      (20.9 rad/s², reference car),
+
+so a step of r beyond that is a fault: ṙ restarts and settles as after a gap, and
+``AB_R_IMPLAUSIBLE`` counts the steps. A wheel whose force ``friction_pf`` distrusts (its
+"Implausible forces") gives its axle no sample, and since its force is in M_x, both axles only
+their longitudinal part; in the step the fault is seen, both held bounds restart, as the wheel's
+own does, because the fault's first step got into them below the ceiling.
 """
 
 import math
@@ -85,7 +98,8 @@ AC_SIGMA_AY = 3  #: [m/s²] σ_ay
 AC_SIGMA_RDOT = 4  #: [rad/s²] σ_ṙ of the low-passed ṙ (0 without the ṙ term)
 AC_RDOT_CUTOFF = 5  #: [Hz] ṙ low-pass; 0: steady-state split
 AC_SETTLE = 6  #: [s] after a gap in r, how long ṙ is not trusted (both low-passes settling)
-N_AC = 7
+AC_MU_MAX = 7  #: [-] the friction prior's highest μ, behind the most yaw acceleration the tyres give
+N_AC = 8
 
 # State ``ab``.
 AB_HELD = 0  #: [-] (2) held bound, front and rear
@@ -94,7 +108,8 @@ AB_RDOT = 3  #: [rad/s²] low-passed ṙ
 AB_R_SEEN = 4  #: 1 once AB_R_PREV holds a valid r
 AB_FY = 5  #: [N] (2) this step's F_y,axle, front and rear (NaN: no lateral part)
 AB_R_AGE = 7  #: [s] how long r has been valid without a gap
-N_AB = 8
+AB_R_IMPLAUSIBLE = 8  #: number of steps whose change of r no car can make (yaw-rate fault)
+N_AB = 9
 
 
 def yaw_accel_sigma(sigma_r: float, period_s: float, prefilter_hz: float, cutoff_hz: float) -> float:
@@ -131,6 +146,16 @@ def _sample(axle, fx, fz, fy, delta, ac, p):
 
 
 @njit(cache=True)
+def _most_yaw_accel(ac, p):
+    """[rad/s²] The largest |ṙ| the tyres can give the car (module docstring, "Faults"): every
+    tyre at μ = ``AC_MU_MAX``, laterally on both axles' lever arms and longitudinally on the
+    wider half track, all at once."""
+    l = p[WHEELBASE]
+    arm = 2.0 * p[A1] * p[A2] / l + 0.5 * max(p[TRACK_F], p[TRACK_R])
+    return ac[AC_MU_MAX] * p[GRAVITY] * p[MASS] * arm / p[J_Z]
+
+
+@njit(cache=True)
 def _axle_lateral_step(ac, p, ss_q, meas, mz, dt, ab):
     """Both axles' lateral forces F_y,axle of this step into ``ab[AB_FY:]`` [N], from the sideslip
     input ``q`` (a_y*, r, δ), the yaw moment ``mz`` [N·m] of the four wheel forces (M_x, NaN when
@@ -143,9 +168,16 @@ def _axle_lateral_step(ac, p, ss_q, meas, mz, dt, ab):
     r_ok = ss_q[spf.Q_R_OK] > 0.5
     if rdot_on and r_ok:
         if ab[AB_R_SEEN] > 0.5 and dt > 0.0:
-            g = 1.0 - math.exp(-2.0 * math.pi * ac[AC_RDOT_CUTOFF] * dt)
-            ab[AB_RDOT] += g * ((ss_q[spf.Q_R] - ab[AB_R_PREV]) / dt - ab[AB_RDOT])
-            ab[AB_R_AGE] += dt
+            rdot = (ss_q[spf.Q_R] - ab[AB_R_PREV]) / dt
+            if abs(rdot) > _most_yaw_accel(ac, p):
+                # A faulty yaw-rate sample: ṙ starts afresh and settles, as after a gap.
+                ab[AB_RDOT] = 0.0
+                ab[AB_R_AGE] = 0.0
+                ab[AB_R_IMPLAUSIBLE] += 1.0
+            else:
+                g = 1.0 - math.exp(-2.0 * math.pi * ac[AC_RDOT_CUTOFF] * dt)
+                ab[AB_RDOT] += g * (rdot - ab[AB_RDOT])
+                ab[AB_R_AGE] += dt
         ab[AB_R_PREV] = ss_q[spf.Q_R]
         ab[AB_R_SEEN] = 1.0
     elif rdot_on:
@@ -178,14 +210,24 @@ def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
     and this step's estimate ``fr_est`` (4, N_EF; its gate state), and the state ``ab`` (N_AB,);
     step length ``dt`` [s]."""
     decay = 1.0 - min(dt / ac[AC_DECAY], 1.0)
+    # A distrusted wheel force (friction_pf, implausible) is also in M_x, and so in both axles' F_y.
+    any_distrusted = False
+    fault_now = False  # and the first samples of a fault got in below the ceiling: held bounds go
+    for k in range(4):
+        if fr_est[k, fpf.EF_DISTRUST] > 0.0:
+            any_distrusted = True
+        if fr_est[k, fpf.EF_DISTRUST] >= fc[fpf.F_IMPLAUSIBLE_HOLD]:
+            fault_now = True
     for axle in range(2):
         kl = 2 * axle
         kr = kl + 1
-        ok = meas[kl, fpf.M_OK] > 0.5 and meas[kr, fpf.M_OK] > 0.5
+        ok = (meas[kl, fpf.M_OK] > 0.5 and meas[kr, fpf.M_OK] > 0.5
+              and not (fr_est[kl, fpf.EF_DISTRUST] > 0.0 or fr_est[kr, fpf.EF_DISTRUST] > 0.0))
         fx = meas[kl, fpf.M_FX_BOUND] + meas[kr, fpf.M_FX_BOUND]
         fz = meas[kl, fpf.M_FZ] + meas[kr, fpf.M_FZ]
-        b = _sample(axle, fx, fz, ab[AB_FY + axle], ss_q[spf.Q_DELTA1 + axle], ac, p) if ok else 0.0
-        held = ab[AB_HELD + axle] * decay
+        fy = math.nan if any_distrusted else ab[AB_FY + axle]
+        b = _sample(axle, fx, fz, fy, ss_q[spf.Q_DELTA1 + axle], ac, p) if ok else 0.0
+        held = 0.0 if fault_now else ab[AB_HELD + axle] * decay
         if ok and held > 0.0:
             disproved = True
             for k in (kl, kr):
@@ -212,6 +254,7 @@ def tuning_vector(friction_cfg, prefilter_cutoff_hz: float) -> np.ndarray:
     ac[AC_SIGMA_RDOT] = yaw_accel_sigma(friction_cfg.yaw_rate_noise_rad_s, friction_cfg.imu_period_s,
                                         prefilter_cutoff_hz, friction_cfg.axle_bound_yaw_accel_cutoff_hz)
     ac[AC_SETTLE] = settle_time(prefilter_cutoff_hz, friction_cfg.axle_bound_yaw_accel_cutoff_hz)
+    ac[AC_MU_MAX] = friction_cfg.mu_max
     return ac
 
 

@@ -98,6 +98,20 @@ availability state per wheel is
 * ``STATE_LOWER_BOUND`` (1): otherwise, when μ_lo > ``mu_min`` (a bound below the prior's
   lower edge says nothing): only μ ≥ μ_lo is claimed;
 * ``STATE_NOT_OBSERVABLE`` (0): nothing is known.
+
+Implausible forces. A torque or wheel-speed sample that is sealed, in its DBC range and wrong
+(one BrakeTorqueFL frame of 8190 N·m in ``cornering_braking``) gives a force no tyre transmits,
+and the held bound kept it: μ_lo = 3.8 for a second before this test. A wheel whose z or z_b
+exceeds the most a tyre on the prior's highest μ carries, F_z (1 + q (F_z − F_zN)) ``mu_max`` +
+k σ_F, is distrusted: its measurement is not used (the gate is shut, no bound is taken) until
+``implausible_hold_time`` has passed since the last implausible step, five time constants of the
+slower of the two force low-passes (0.16 s), by when the fault has left both forces. The
+low-passes let the fault's first step through below that ceiling, so at the onset the held
+bound and the confidence drop to 0 (the wheel says nothing rather than what the fault lifted);
+``EF_IMPLAUSIBLE`` counts the onsets. On the thirteen simulated manoeuvres the largest sample
+bound is 0.96 (ceiling 1.2) and no wheel was ever distrusted, so the outputs are bit-identical to
+those without the test. A fault that stays under the ceiling is not caught: one frame of 3000 N·m
+on the same drive still lifts μ_lo to 1.11 on μ = 1 for its decay (README, "Faults").
 """
 
 import math
@@ -131,7 +145,8 @@ F_LB_SIGMA = 15  #: [-] k of the lower bound, in units of σ_F
 F_LB_DECAY = 16  #: [s] decay time constant of the held lower bound
 F_SPEED_ERR = 17  #: [m/s] speed error behind the slip uncertainty at low speed
 F_EXC_HOLD = 18  #: [-] E that keeps an open gate open (hysteresis), in units of σ_F
-N_CF = 19
+F_IMPLAUSIBLE_HOLD = 19  #: [s] how long a wheel's force is distrusted after it was implausible
+N_CF = 20
 
 # Measurements ``meas`` (4, N_M) of one step.
 M_FX = 0  #: [N] z = F_x from eq. (4)
@@ -154,7 +169,9 @@ EF_STATE = 6  #: availability, ``STATE_*``
 EF_LOWER = 7  #: [-] lower bound μ_lo on μ_max
 EF_CONTRA = 8  #: consecutive steps in which the measurement disproved μ̂
 EF_OPEN = 9  #: 1 while the gate is open (its hysteresis state)
-N_EF = 10
+EF_DISTRUST = 10  #: [s] time left in which the wheel's force is not used (implausible force)
+EF_IMPLAUSIBLE = 11  #: number of times the wheel's force became implausible
+N_EF = 12
 
 STATE_NOT_OBSERVABLE = 0.0
 STATE_LOWER_BOUND = 1.0
@@ -305,6 +322,14 @@ def _slips_too_much(z, kappa, fz, slip_err, mu, p, c):
 
 
 @njit(cache=True)
+def _implausible(z, z_b, fz, p, c):
+    """Whether either force [N] exceeds, by k σ_F, the most a tyre on the prior's highest μ
+    transmits (module docstring, "Implausible forces")."""
+    most = _peak_force(fz, c[F_MU_MAX], p) + c[F_LB_SIGMA] * c[F_NOISE]
+    return abs(z) > most or (math.isfinite(z_b) and abs(z_b) > most)
+
+
+@njit(cache=True)
 def _availability(est, k, c):
     if est[k, EF_CONF] >= c[F_CLAIM]:
         est[k, EF_STATE] = STATE_ESTIMATED
@@ -324,6 +349,17 @@ def _friction_step(mu, w, tmp, idx, log_l, rng, p, c, meas, dt, est):
         v = meas[k, M_SPEED]
         ok = (meas[k, M_OK] > 0.5 and math.isfinite(z) and math.isfinite(kappa) and math.isfinite(fz)
               and v > 0.0)
+        if ok and _implausible(z, meas[k, M_FX_BOUND], fz, p, c):
+            if not (est[k, EF_DISTRUST] > 0.0):
+                est[k, EF_IMPLAUSIBLE] += 1.0
+                # The low-passes let the fault's first samples through below the ceiling.
+                est[k, EF_LOWER] = 0.0
+                est[k, EF_CONF] = 0.0
+            est[k, EF_DISTRUST] = c[F_IMPLAUSIBLE_HOLD]
+        elif est[k, EF_DISTRUST] > 0.0:
+            est[k, EF_DISTRUST] = max(est[k, EF_DISTRUST] - dt, 0.0)
+        if est[k, EF_DISTRUST] > 0.0:
+            ok = False
         slip_err = _slip_error(v, c)
         e = _excitation(z, kappa, fz, slip_err, p, c) if ok else 0.0
         est[k, EF_EXCITATION] = e
@@ -389,7 +425,16 @@ def tuning_vector(cfg: FrictionConfig) -> np.ndarray:
     c[F_LB_DECAY] = cfg.lower_bound_decay_s
     c[F_SPEED_ERR] = cfg.speed_uncertainty_m_s
     c[F_EXC_HOLD] = cfg.excitation_hold
+    c[F_IMPLAUSIBLE_HOLD] = implausible_hold_time(cfg)
     return c
+
+
+def implausible_hold_time(cfg: FrictionConfig) -> float:
+    """[s] Five time constants of the slower of the two force low-passes (wheel speed and bound
+    force): an implausible sample has left both forces to within 1 % of its size (0.16 s at 5 Hz)."""
+    cutoffs = (cfg.wheel_speed_cutoff_hz, cfg.bound_force_cutoff_hz)
+    taus = [1.0 / (2.0 * math.pi * f) for f in cutoffs if f > 0.0]
+    return 5.0 * max(taus, default=0.0)
 
 
 class FrictionPF:
