@@ -66,9 +66,14 @@ def cmd_offline(args) -> int:
     result = replay_file(args.log, cfg)
     wall = time.perf_counter() - t0
     write_csv(result, args.out)
-    span = result.t_s[-1] - result.t_s[0] if result.t_s.size else 0.0
+    stamps = result.stamps
+    span = result.t_s[-1] - result.t_s[0] - stamps.gap_skipped_s  # the log time ticked through
     print(f"{args.out}: {result.t_s.size} ticks over {span:.1f} s of log, {result.frames} frames "
-          f"({result.frames_rejected} not used), {wall:.2f} s wall ({span / max(wall, 1e-9):.0f}× real time)")
+          f"({result.frames_rejected} not used"
+          + (f", {stamps.bad} of them for their timestamps" if stamps.bad else "") + ")"
+          + (f", {stamps.gaps} gap(s) in log time, {stamps.gap_skipped_s:.1f} s of it not ticked"
+             if stamps.gaps else "")
+          + f", {wall:.2f} s wall ({span / max(wall, 1e-9):.0f}× real time)")
     return 0
 
 

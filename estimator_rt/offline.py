@@ -3,11 +3,17 @@
 The frames go through the same ``InputDecoder.decode`` → ``Estimator.step`` path the live loop
 uses; only the clock differs (the log's own timestamps instead of ``time.monotonic_ns``). Tick k
 is at ``t_first + k·period`` and sees every frame stamped at or before it, so the same frames and
-config always give the same estimates, bit for bit.
+config always give the same estimates, bit for bit. Frames with unusable stamps are screened out
+first (``logtime``); a silence in the log longer than ``gap_horizon_s`` is ticked through for
+that long only, then the grid's ticks up to the next frame are skipped (not re-anchored: every
+tick stays at ``t_first + k·period``) and the replay starts afresh there, so a replay's rows grow
+with its frames, never with its stamps.
 """
 
 from __future__ import annotations
 
+import logging
+import math
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -20,11 +26,22 @@ from .config import Config
 from .errors import LogError
 from .estimator import Estimator
 from .io.codec import InputDecoder
+from .logtime import MAX_STAMP_S, StampReport, screen
 from .outputs import COLUMNS, N_OUT
 from .progress import Progress
 from .slots import InputState
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
+
+#: Log time [s] ticked through in a silence of the log before the ticks up to the next frame are
+#: skipped: past the longest input timeout (0.1 s in config/default.yaml), so the CSV shows every
+#: input go invalid; a longer timeout in a config lengthens it (``gap_horizon_s``). The ticks
+#: skipped would have decayed the friction confidence and lower bounds to nothing (1 s of ticks
+#: leaves e⁻¹ of them), so the estimator, inputs and message checks are reset at the next frame
+#: instead: nothing from before a gap vouches for the road after it.
+GAP_TICKED_S = 1.0
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -40,13 +57,17 @@ class OfflineResult:
     frames : int
         Frames read from the log (error and remote frames included).
     frames_rejected : int
-        Frames the decoder did not accept (unknown ID, too short, error/remote frame).
+        Frames not used: the decoder did not accept them (unknown ID, too short, error/remote
+        frame) or their stamps were unusable (``stamps.bad`` of them).
+    stamps : StampReport
+        Frames not used for their stamps, and the gaps in log time (``logtime``).
     """
 
     t_s: np.ndarray
     outputs: np.ndarray
     frames: int
     frames_rejected: int
+    stamps: StampReport
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
@@ -143,8 +164,26 @@ def _candump_frames(path: Path) -> Iterator[_Frame]:
         progress.done()
 
 
+def stamp_jump_s(decoder: InputDecoder, period_s: float) -> float:
+    """The largest step [s] in log time ``logtime.screen`` takes at face value: the longest
+    timeout of a mapped input (a longer silence times every input out), at least one period."""
+    mapped = decoder.timeouts_s[decoder.mapped]
+    return max(float(mapped.max()) if mapped.size else 0.0, period_s)
+
+
+def gap_horizon_s(jump_s: float, period_s: float) -> float:
+    """Log time [s] ticked through in a silence: ``GAP_TICKED_S``, or longer where an input's
+    timeout (``jump_s``) needs it to be seen timing out on a tick."""
+    return max(GAP_TICKED_S, jump_s + period_s)
+
+
 def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineResult:
     """Feed frames through decoder and estimator, one estimator step per tick of log time.
+
+    Frames with unusable stamps are not used (``logtime.screen``). Where the log falls silent for
+    longer than ``gap_horizon_s``, ticks run on for that long, then skip to the next frame, where
+    the replay starts afresh as at the log's start (``GAP_TICKED_S``); each kind of trouble is one
+    warning on the ``estimator_rt.offline`` logger and counted in ``OfflineResult.stamps``.
 
     ``on_step(estimator, t_tick)``, when given, is called after every step (to read the filters'
     inputs, e.g. for the residuals behind the sideslip weights, ``limit_study``).
@@ -153,21 +192,24 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
     estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
     state = InputState()
     period = cfg.loop.period_s
+    jump_s = stamp_jump_s(decoder, period)
+    gap_s = gap_horizon_s(jump_s, period)
+    report = StampReport()
 
     rows = np.empty((4096, N_OUT))
     times = np.empty(4096)
     n = 0
-    n_frames = rejected = 0
+    rejected = 0
     t_first = None
     k_next = 0
 
-    def tick_until(t_frame: float) -> None:
+    def tick_until(t_frame: float, t_stop: float) -> None:
+        """Step every tick before ``t_frame`` and at or before ``t_stop``."""
         nonlocal n, k_next, rows, times
-        while t_first + k_next * period < t_frame:
+        while (t_tick := t_first + k_next * period) < t_frame and t_tick <= t_stop:
             if n == rows.shape[0]:
                 rows = np.concatenate([rows, np.empty_like(rows)])
                 times = np.concatenate([times, np.empty_like(times)])
-            t_tick = t_first + k_next * period
             rows[n] = estimator.step(state, t_tick)
             times[n] = t_tick
             if on_step is not None:
@@ -175,24 +217,40 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
             n += 1
             k_next += 1
 
+    def skip_to(t_frame: float) -> None:
+        """Move ``k_next`` to the first tick at or after ``t_frame``."""
+        nonlocal k_next
+        k = max(k_next, math.ceil((t_frame - t_first) / period))
+        while k > k_next and t_first + (k - 1) * period >= t_frame:  # ceil of a rounded quotient
+            k -= 1
+        while t_first + k * period < t_frame:
+            k += 1
+        k_next = k
+
     last_t = None
-    for msg in frames:
-        n_frames += 1
-        t = msg.timestamp
+    for number, msg, t in screen(frames, jump_s, report):
         if t_first is None:
             t_first = t
-        if last_t is not None and t < last_t:
-            t = last_t  # out-of-order stamps in merged logs: keep time monotonic
+        if last_t is not None and t - last_t > gap_s:
+            tick_until(t, last_t + gap_s)
+            skipped_from = t_first + k_next * period
+            skip_to(t)
+            report.gap(number, last_t, t, t_first + k_next * period - skipped_from)
+            estimator.reset()
+            state.reset()
+            decoder.reset_checks()
+        tick_until(t, math.inf)
         last_t = t
-        tick_until(t)
         if msg.is_error_frame or msg.is_remote_frame:
             rejected += 1
             continue
         if not decoder.decode(msg.arbitration_id, msg.data, t, state, msg.is_extended_id):
             rejected += 1
     if t_first is not None:
-        tick_until(np.nextafter(last_t, np.inf))  # the tick at the last frame's time, if any
-    return OfflineResult(times[:n].copy(), rows[:n].copy(), n_frames, rejected)
+        tick_until(np.nextafter(last_t, np.inf), math.inf)  # the tick at the last frame's time, if any
+    for line in report.warnings(jump_s, gap_s):
+        log.warning("%s", line)
+    return OfflineResult(times[:n].copy(), rows[:n].copy(), report.frames, rejected + report.bad, report)
 
 
 def replay_file(path: str | Path, cfg: Config) -> OfflineResult:
@@ -204,6 +262,11 @@ def replay_file(path: str | Path, cfg: Config) -> OfflineResult:
         result = replay(read_log(path), cfg)
     if result.frames == 0:
         raise LogError(f"{path}: no frames in log")
+    if result.t_s.size == 0:
+        stamps = result.stamps
+        raise LogError(f"{path}: no frame with a usable timestamp ({result.frames} frames: "
+                       f"{stamps.nonfinite} stamps not finite, "
+                       f"{stamps.out_of_range} beyond ±{MAX_STAMP_S:g} s)")
     return result
 
 

@@ -9,8 +9,9 @@ import pytest
 
 from estimator_rt.config import load_config
 from estimator_rt.errors import LogError
+from estimator_rt.logtime import CONFIRM_FRAMES
 from estimator_rt.offline import read_csv, read_log, replay, replay_file, write_csv
-from estimator_rt.outputs import COLUMNS, Out
+from estimator_rt.outputs import COLUMNS, MU_CONF, MU_LOWER, MU_STATE, Out
 from estimator_rt.sim import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -161,3 +162,146 @@ def test_fast_candump_reader_rejects_a_malformed_line(tmp_path):
     bad.write_text("(1.0) vcan0 123#DEADBEEF\n(1.1) vcan0 12G#00\n", encoding="utf-8")
     with pytest.raises(LogError, match="malformed"):
         replay_file(bad, CFG)
+
+
+# ---------------------------------------------------------------- bad timestamps (audit B)
+
+class _TickBound:
+    """``on_step`` that fails the test once a replay ticks past ``limit`` (instead of letting a
+    replay that ticks through a stamp of 1e5 s or inf run for minutes)."""
+
+    def __init__(self, limit):
+        self.limit, self.ticks = limit, 0
+
+    def __call__(self, estimator, t_tick):
+        self.ticks += 1
+        assert self.ticks <= self.limit, f"ticked past {self.limit} ticks, at t = {t_tick}"
+
+
+def _restamped(frames, changes):
+    """Copies of ``frames`` (a list of can.Message) with ``changes`` {index: new stamp}."""
+    out = []
+    for i, m in enumerate(frames):
+        out.append(can.Message(timestamp=changes.get(i, m.timestamp), arbitration_id=m.arbitration_id,
+                               is_extended_id=m.is_extended_id, is_error_frame=m.is_error_frame,
+                               is_remote_frame=m.is_remote_frame, data=m.data))
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_seconds(drive):
+    """The drive's first 2 s of frames and their replay."""
+    frames = list(read_log(drive.log_path))
+    frames = [m for m in frames if m.timestamp < frames[0].timestamp + 2.0]
+    return frames, replay(frames, CFG)
+
+
+def _same_as(res, ref, *, frames_rejected):
+    assert np.array_equal(res.t_s, ref.t_s)
+    assert np.array_equal(res.outputs, ref.outputs, equal_nan=True)
+    assert res.frames_rejected == frames_rejected
+
+
+def test_a_non_finite_stamp_is_a_bad_frame_not_a_tick_to_infinity(two_seconds, caplog):
+    frames, _ = two_seconds
+    k = len(frames) // 2
+    ref = replay(frames[:k] + frames[k + 1:], CFG)
+    for bad in (np.inf, np.nan):
+        res = replay(_restamped(frames, {k: bad}), CFG, on_step=_TickBound(ref.t_s.size))
+        _same_as(res, ref, frames_rejected=1)
+        assert res.frames == len(frames) and res.stamps.nonfinite == 1
+        assert res.stamps.first_bad[0] == k + 1
+    assert f"the first: frame {k + 1}, stamp nan" in caplog.text
+
+
+def test_a_nan_first_stamp_is_not_an_empty_replay(two_seconds):
+    frames, _ = two_seconds
+    ref = replay(frames[1:], CFG)
+    res = replay(_restamped(frames, {0: np.nan}), CFG, on_step=_TickBound(ref.t_s.size))
+    assert ref.t_s.size > 400
+    _same_as(res, ref, frames_rejected=1)
+
+
+@pytest.mark.parametrize("burst", [1, 2, CONFIRM_FRAMES - 1])
+def test_frames_restamped_far_ahead_are_outliers_not_the_rest_of_the_drive(two_seconds, burst):
+    """Audit B: one frame +100 s mid-drive clamped every later frame onto its time."""
+    frames, _ = two_seconds
+    k = next(i for i, m in enumerate(frames) if m.timestamp >= frames[0].timestamp + 1.0)
+    ref = replay(frames[:k] + frames[k + burst:], CFG)
+    moved = _restamped(frames, {i: frames[i].timestamp + 100.0 for i in range(k, k + burst)})
+    res = replay(moved, CFG, on_step=_TickBound(ref.t_s.size))
+    _same_as(res, ref, frames_rejected=burst)
+    assert res.stamps.outliers == burst and res.stamps.gaps == 0
+
+
+@pytest.mark.parametrize("jump_s", [1e5, 1.7e9])
+def test_a_gap_in_log_time_is_ticked_through_for_a_second_then_skipped(two_seconds, caplog, jump_s):
+    """The stamps jump ahead and stay there (logger paused; relative vs epoch stamps)."""
+    frames, clean = two_seconds
+    period = CFG.loop.period_s
+    k = next(i for i, m in enumerate(frames) if m.timestamp >= frames[0].timestamp + 1.0)
+    moved = _restamped(frames, {i: frames[i].timestamp + jump_s for i in range(k, len(frames))})
+    bound = clean.t_s.size + round(1.0 / period) + 2
+    res = replay(moved, CFG, on_step=_TickBound(bound))
+    assert res.frames_rejected == 0 and res.stamps.gaps == 1
+    t_before, t_after = frames[k - 1].timestamp, moved[k].timestamp
+    assert res.stamps.first_gap == (k + 1, t_before, t_after)
+    # up to the gap, the replay is the clean one
+    n = np.searchsorted(clean.t_s, t_before) + 1
+    assert np.array_equal(res.outputs[:n], clean.outputs[:n], equal_nan=True)
+    # ticks run on for 1 s of the silence, until every input has timed out ...
+    in_gap = (res.t_s > t_before) & (res.t_s < t_after)
+    assert 1.0 - period < res.t_s[in_gap][-1] - t_before <= 1.0
+    assert res.outputs[in_gap][-1, Out.INPUT_VALID] == 0 and res.outputs[in_gap][-1, Out.SIDESLIP_VALID] == 0
+    # ... then resume at the first tick of the grid at or after the next frame
+    after = res.t_s[res.t_s >= t_after]
+    assert t_after <= after[0] < t_after + period
+    steps = (res.t_s - res.t_s[0]) / period
+    assert np.allclose(steps, np.round(steps), rtol=0, atol=1e-3)  # not re-anchored: t_first + k·period
+    assert after.size == pytest.approx(clean.t_s.size - n, abs=2)
+    assert res.stamps.gap_skipped_s == pytest.approx(jump_s - 1.0, abs=2 * period)
+    assert "1 gap(s) in log time longer than 1 s" in caplog.text
+
+
+def test_the_replay_starts_afresh_after_a_gap(two_seconds):
+    """The ticks skipped in a gap would have decayed the friction estimates to nothing; without
+    the reset, e⁻¹ of the confidence and lower bounds from before came out after the gap."""
+    frames, clean = two_seconds
+    k = next(i for i, m in enumerate(frames) if m.timestamp >= frames[0].timestamp + 1.6)
+    res = replay(_restamped(frames, {i: frames[i].timestamp + 1e5 for i in range(k, len(frames))}), CFG)
+    before = clean.outputs[np.searchsorted(clean.t_s, frames[k].timestamp) - 1]
+    assert before[MU_CONF].max() > 0.3 and before[MU_LOWER].max() > 0.05
+    after = res.outputs[np.searchsorted(res.t_s, frames[k].timestamp + 1e5)]
+    assert np.all(after[MU_CONF] == 0) and np.all(after[MU_LOWER] == 0) and np.all(after[MU_STATE] == 0)
+    assert np.all(after[MU_CONF] == clean.outputs[0, MU_CONF])
+
+
+def test_cli_offline_says_what_it_did_with_bad_stamps(drive, tmp_path):
+    lines = drive.log_path.read_text(encoding="utf-8").splitlines()[:600]
+    lines[0] = "(nan)" + lines[0][lines[0].index(")") + 1:]
+    lines[100] = "(inf)" + lines[100][lines[100].index(")") + 1:]
+    for i in range(300, len(lines)):  # a gap of 1e5 s before line 301
+        stamp, rest = lines[i][1:].split(")", 1)
+        lines[i] = f"({float(stamp) + 1e5:.6f}){rest}"
+    log = tmp_path / "bad_stamps.log"
+    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    est = tmp_path / "est.csv"
+    p = subprocess.run([sys.executable, "-m", "estimator_rt.cli", "offline", str(log), "--out", str(est)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    assert "2 frame(s) not used for their timestamps (2 not finite" in p.stderr
+    assert "the first: frame 1, stamp nan" in p.stderr
+    assert "1 gap(s) in log time" in p.stderr and "before frame 301" in p.stderr
+    assert "600 frames (2 not used, 2 of them for their timestamps), 1 gap(s) in log time" in p.stdout
+    t = read_csv(est)["t_s"]
+    span = float(lines[-1][1:].split(")")[0]) - 1e5 - float(lines[1][1:].split(")")[0])
+    assert t.size <= (span + 1.0) / CFG.loop.period_s + 2  # the frames' own time plus 1 s of the gap
+
+
+def test_a_log_of_no_usable_stamps_is_a_clear_error(tmp_path):
+    log = tmp_path / "nan.log"
+    log.write_text("(nan) can0 1C0#38C03601 R\n(inf) can0 1C0#38C03601 R\n"
+                   "(1700000000000000000.0) can0 1C0#38C03601 R\n", encoding="utf-8")  # epoch ns
+    with pytest.raises(LogError, match="no frame with a usable timestamp .*2 stamps not finite, 1 beyond"):
+        replay_file(log, CFG)

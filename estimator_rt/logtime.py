@@ -1,0 +1,193 @@
+"""A log's timestamps made fit for a tick grid: bad stamps screened out, gaps measured.
+
+Offline replay puts each frame on the first tick at or after its stamp, so one wrong stamp
+moves everything after it: an ``inf`` or a stamp 10⁵ s ahead would make the replay tick
+through the void, one restamped frame would drag the rest of the drive onto its time. The
+rules, each for one kind of stamp (``jump_s`` is the longest input timeout: a step in log time
+longer than that is one no input can have spanned without timing out):
+
+* a non-finite stamp (``nan``, ``inf``) is not used, nor one beyond ±``MAX_STAMP_S``;
+* a stamp more than ``jump_s`` ahead of the log clock (the newest stamp used so far) is held
+  back, and so are the frames after it, up to ``CONFIRM_FRAMES`` of them. If one of them is
+  stamped more than ``jump_s`` before the first held one, the held frames jumped alone and are
+  not used (outliers); once ``CONFIRM_FRAMES`` are held without that, the jump is real (a gap,
+  which ``offline.replay`` bounds) and they are used, by the rules below. The log's first frame
+  is held for one frame only: an outlier if the next comes back, else it sets the clock. At the
+  end of the log, held frames are used if there are two or more of them or nothing was used
+  before; a lone one is an outlier: nothing confirms it;
+* a stamp more than ``jump_s`` behind the log clock is not used: time on the tick grid does not
+  run backwards, and a frame that old would land on a tick long after it was sent;
+* a stamp behind the clock by ``jump_s`` or less (merged logs: a few ms out of order) counts at
+  the clock's time, as it always did.
+
+So a log whose stamps never step by more than ``jump_s`` passes unchanged, frame for frame
+(holding frames back delays them, never reorders them).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+#: Frames held after a jump ahead before it is taken as real: a burst restamped together (a
+#: logger's buffer written out with a wrong clock) up to this long is screened out as outliers;
+#: 32 frames is 64 ms of the simulated drives' bus, 3 cycles of its 50 Hz messages, 6 of its 100 Hz.
+CONFIRM_FRAMES = 32
+
+#: Stamps beyond ± this [s] are not used: no log clock in seconds reads that (it is the year 2286
+#: as a Unix time; epoch milliseconds or nanoseconds read as seconds are past it), and beyond it
+#: float64 spacing (2 µs at 1e10 s) would start to blur the tick grid ``t_first + k·period``.
+MAX_STAMP_S = 1e10
+
+
+@dataclass
+class StampReport:
+    """What the screen and the replay found wrong with a log's time.
+
+    Attributes
+    ----------
+    frames : int
+        Frames read.
+    nonfinite, out_of_range, outliers, behind : int
+        Frames not used: stamp ``nan`` / ``inf``; beyond ±``MAX_STAMP_S``; jumped more than
+        ``jump_s`` ahead and a frame after it came back; more than ``jump_s`` behind the log
+        clock.
+    first_bad : tuple (int, float) or None
+        (frame number, 1-based in file order; its stamp [s]) of the first frame not used for
+        its stamp.
+    gaps : int
+        Silences in the log longer than ``offline.replay``'s ``gap_s``, each ticked through
+        for ``gap_s`` only.
+    gap_skipped_s : float
+        Log time [s] inside those gaps that got no ticks.
+    first_gap : tuple (int, float, float) or None
+        (frame number after the first gap; the stamps [s] before and after it).
+    """
+
+    frames: int = 0
+    nonfinite: int = 0
+    out_of_range: int = 0
+    outliers: int = 0
+    behind: int = 0
+    first_bad: tuple[int, float] | None = None
+    gaps: int = 0
+    gap_skipped_s: float = 0.0
+    first_gap: tuple[int, float, float] | None = None
+
+    @property
+    def bad(self) -> int:
+        """Frames not used because of their stamps."""
+        return self.nonfinite + self.out_of_range + self.outliers + self.behind
+
+    def _note_bad(self, number: int, stamp: float) -> None:
+        # held frames are judged late: keep the earliest in file order
+        if self.first_bad is None or number < self.first_bad[0]:
+            self.first_bad = (number, stamp)
+
+    def gap(self, number: int, t_before_s: float, t_after_s: float, skipped_s: float) -> None:
+        """Note a gap before frame ``number`` of which ``skipped_s`` seconds got no ticks."""
+        self.gaps += 1
+        self.gap_skipped_s += skipped_s
+        if self.first_gap is None:
+            self.first_gap = (number, t_before_s, t_after_s)
+
+    def warnings(self, jump_s: float, gap_s: float) -> list[str]:
+        """One line per kind of trouble found, for the log; empty for a clean log."""
+        lines = []
+        if self.bad:
+            number, stamp = self.first_bad
+            kinds = ", ".join(f"{n} {why}" for n, why in (
+                (self.nonfinite, "not finite"),
+                (self.out_of_range, f"beyond ±{MAX_STAMP_S:g} s"),
+                (self.outliers, f"jumping more than {jump_s:g} s ahead alone"),
+                (self.behind, f"more than {jump_s:g} s behind the log clock")) if n)
+            lines.append(f"{self.bad} frame(s) not used for their timestamps ({kinds}); the first: "
+                         f"frame {number}, stamp {stamp!r}")
+        if self.gaps:
+            number, before, after = self.first_gap
+            lines.append(f"{self.gaps} gap(s) in log time longer than {gap_s:g} s, ticked through for "
+                         f"{gap_s:g} s each, {self.gap_skipped_s:.3f} s without ticks in all; the first: "
+                         f"{after - before:.3f} s before frame {number} ({before!r} s -> {after!r} s)")
+        return lines
+
+
+def screen(frames: Iterable, jump_s: float, report: StampReport) -> Iterator[tuple[int, object, float]]:
+    """The frames to use, with the time each counts at; rules in the module docstring.
+
+    Parameters
+    ----------
+    frames : iterable of can.Message-like
+        Anything with a float ``timestamp`` [s], in file order.
+    jump_s : float
+        The largest step [s] in log time taken at face value, > 0.
+    report : StampReport
+        Counts what is not used; ``report.frames`` is the number read once the iterator ends.
+
+    Yields
+    ------
+    (int, frame, float)
+        Frame number (1-based, file order), the frame, its time [s]: non-decreasing.
+    """
+    held: list = []  # (number, frame, stamp) from the first one that jumped ahead, unconfirmed
+    clock = None  # the newest stamp used [s]
+    number = 0
+    for number, msg in enumerate(frames, 1):
+        t = msg.timestamp
+        if not -MAX_STAMP_S <= t <= MAX_STAMP_S:  # one test on the clean path; nan fails it too
+            if math.isfinite(t):
+                report.out_of_range += 1
+            else:
+                report.nonfinite += 1
+            report._note_bad(number, t)
+            continue
+        if held:
+            if t < held[0][2] - jump_s:
+                for h_number, _, h_t in held:
+                    report.outliers += 1
+                    report._note_bad(h_number, h_t)
+            elif clock is None:
+                clock = yield from _confirmed(held, jump_s, report)
+            else:
+                held.append((number, msg, t))
+                if len(held) < CONFIRM_FRAMES:
+                    continue
+                clock = yield from _confirmed(held, jump_s, report)
+                held = []
+                continue
+            held = []
+        if clock is None or t > clock + jump_s:
+            held.append((number, msg, t))
+            continue
+        if t < clock - jump_s:
+            report.behind += 1
+            report._note_bad(number, t)
+            continue
+        if t < clock:
+            t = clock
+        else:
+            clock = t
+        yield number, msg, t
+    report.frames = number
+    if len(held) > 1 or (held and clock is None):
+        yield from _confirmed(held, jump_s, report)
+    elif held:
+        report.outliers += 1
+        report._note_bad(held[0][0], held[0][2])
+
+
+def _confirmed(held: list, jump_s: float, report: StampReport) -> Iterator[tuple[int, object, float]]:
+    """``screen``'s held frames once their jump is taken as real, by its other rules; returns
+    the log clock after them."""
+    clock = held[0][2]
+    for number, msg, t in held:
+        if t < clock - jump_s:
+            report.behind += 1
+            report._note_bad(number, t)
+            continue
+        if t < clock:
+            t = clock
+        else:
+            clock = t
+        yield number, msg, t
+    return clock
