@@ -316,6 +316,15 @@ def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, 
     return out, old.timestamp
 
 
+def fault_counts(estimator: Estimator) -> tuple[int, int]:
+    """(wheel-force faults seen, all wheels; steps of r no car can make), ``friction_pf`` and
+    ``axle_bound``."""
+    from .filters.axle_bound import AB_R_IMPLAUSIBLE
+    from .filters.friction_pf import EF_IMPLAUSIBLE
+
+    return int(estimator.friction.est[:, EF_IMPLAUSIBLE].sum()), int(estimator._ab[AB_R_IMPLAUSIBLE])
+
+
 def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
                  value: float, t_s: float, span_s: float = 2.0) -> dict:
     """Replay ``frames`` with and without one wrong sample (``with_wrong_sample``), against the
@@ -324,7 +333,8 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
     Returns, over the ``span_s`` after the sample: the largest per-wheel and per-axle lower bounds
     on μ_max, ``wheel_clean`` / ``wheel_wrong`` (4,) and ``axle_clean`` / ``axle_wrong`` (2,), and
     ``false_clean_s`` / ``false_wrong_s``: how long any bound claimed more than the truth allows,
-    by over 0.05 (a wheel's μ_max; an axle's higher one).
+    by over 0.05 (a wheel's μ_max; an axle's higher one); ``faults_clean`` / ``faults_wrong``
+    (``fault_counts``).
     """
     from .offline import replay
     from .outputs import MU_LOWER, MU_LOWER_AXLE
@@ -334,7 +344,8 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
     mu_true = np.stack([truth[f"mu_max_{w}"] for w in ("fl", "fr", "rl", "rr")], axis=1)
     out: dict = {"sample": f"{signal} = {value:g}"}
     for name, run in (("clean", frames), ("wrong", wrong)):
-        res = replay(run, cfg)
+        last = []
+        res = replay(run, cfg, on_step=lambda est, _t, last=last: last[:1] or last.append(est))
         after = (res.t_s >= t_wrong) & (res.t_s < t_wrong + span_s)
         o = res.outputs[after]
         mu = mu_true[np.clip(np.searchsorted(t_true, res.t_s[after]), 0, t_true.size - 1)]
@@ -345,6 +356,7 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
         out[f"axle_{name}"] = o[:, MU_LOWER_AXLE].max(axis=0).tolist()
         out[f"false_{name}_s"] = float(false.sum() * cfg.loop.period_s)
         out[f"violations_{name}"] = int(sum(output_violations(row) for row in res.outputs))
+        out[f"faults_{name}"] = fault_counts(last[0])
     return out
 
 
@@ -650,8 +662,8 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                      f"largest lower bound in 2 s, wheels {_fmt_mu(w['wheel_wrong'])} (clean "
                      f"{_fmt_mu(w['wheel_clean'])}), axles {_fmt_mu(w['axle_wrong'])} (clean "
                      f"{_fmt_mu(w['axle_clean'])}); a bound above the true μ + 0.05 for "
-                     f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); "
-                     f"violations {w['violations_wrong']}"))
+                     f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); faults seen "
+                     f"(wheel force, yaw-rate steps) {w['faults_wrong']}; violations {w['violations_wrong']}"))
     say("filter corruption")
     cf = _corrupt_filters(cfg, frames, 2.5)
     res["corruption"] = cf

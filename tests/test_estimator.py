@@ -124,6 +124,36 @@ def test_bound_force_is_eq4_with_its_own_lowpass(cutoff_hz):
     assert np.all(np.abs(fxb[k]) > np.abs(fx[k]) + 0.2 * abs(settled))
 
 
+def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
+    """The plausibility test's F_x (friction_pf, "Implausible forces") is eq. (4) on the samples as
+    received: a brake step is in it at once and in full, and one wheel-speed sample of 0 at 14 m/s
+    is a force far beyond any tyre's, where F_x and the bound force see a fraction of it. The
+    wheel's measurement is then distrusted, its bound not lifted."""
+    est = Estimator(CFG, TIMEOUTS, ALL)
+    state = InputState()
+    fx, fxb, fxr, lower = [], [], [], []
+    for k in range(700):
+        t = k * 0.004
+        _fill(state, t, k)
+        state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = 1000.0 if k >= 500 else 0.0
+        if k == 600:  # the next wheel-speed frame (k % 5 == 0) says the front-left wheel stands
+            state.value[Slot.WHEEL_SPEED_FL] = 0.0
+        est.step(state, t)
+        fx.append(est._st[cond.S_FX:cond.S_FX + 4].copy())
+        fxb.append(est._st[cond.S_FXB:cond.S_FXB + 4].copy())
+        fxr.append(est._st[cond.S_FXR:cond.S_FXR + 4].copy())
+        lower.append(est.out[Out.MU_LOWER_FL])
+    fx, fxb, fxr = np.array(fx), np.array(fxb), np.array(fxr)
+    step = -1000.0 / PV[cond.R_S]
+    np.testing.assert_allclose(fxr[500] - fxr[499], step, rtol=1e-9)  # in full, at the step
+    assert abs(fx[500, 0] - fx[499, 0]) < 0.2 * abs(step)  # 12 %: one 4 ms step of the 5 Hz low-pass
+    fz = est.friction.meas[0, fpf.M_FZ]
+    assert abs(fxr[600, 0]) > 3 * fz  # μ > 3
+    assert abs(fx[600, 0]) < abs(fxr[600, 0]) / 4 and abs(fxb[600, 0]) < abs(fxr[600, 0]) / 4
+    np.testing.assert_array_equal(est.friction.est[:, fpf.EF_IMPLAUSIBLE], [1, 0, 0, 0])
+    assert lower[600] == 0.0 and max(lower[600:]) < max(lower[550:600]) + 0.005  # it settles on
+
+
 def test_free_wheels_correct_the_speed_at_full_rate_while_driving():
     """Front-wheel drive: the undriven rear wheels are as trustworthy as when coasting, so a low first
     sample is corrected at ``A_FAST``; with every wheel driven, wheels reading high (slip) may pull u

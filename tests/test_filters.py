@@ -458,6 +458,11 @@ def test_friction_implausible_force_is_distrusted_and_lifts_nothing():
                   fx_bound_n=np.full(4, -2 * ceiling))
     assert np.all(est[:, fpf.EF_DISTRUST] == hold)
     np.testing.assert_array_equal(est[:, fpf.EF_IMPLAUSIBLE], [2, 1, 1, 1])
+    # And the unfiltered one alone (one wrong sample, which the low-passes spread under the ceiling).
+    pf = FrictionPF(cfg, PV)
+    est = pf.step(np.full(4, z), np.full(4, k), np.full(4, fz), np.ones(4), DT,
+                  fx_raw_n=np.array([z, z, -2 * ceiling, z]))
+    np.testing.assert_array_equal(est[:, fpf.EF_IMPLAUSIBLE], [0, 0, 1, 0])
 
 
 def test_normal_buffer_gives_the_stream_in_order_whenever_it_is_refilled():

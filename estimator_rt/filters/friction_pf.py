@@ -156,7 +156,8 @@ M_OK = 3  #: 1 when the three above are valid for this wheel
 M_AY = 4  #: [m/s²] g F_y,axle / F_z,axle of the wheel's axle, signed (NaN when invalid; module docstring)
 M_SPEED = 5  #: [m/s] hub speed in the wheel plane, the slip's denominator
 M_FX_BOUND = 6  #: [N] F_x from eq. (4) on the bound force's low-pass (lower bound, step-up test)
-N_M = 7
+M_FX_RAW = 7  #: [N] F_x from eq. (4) on the samples as received (plausibility only; NaN: none)
+N_M = 8
 
 # Estimate ``est`` (4, N_EF).
 EF_MU = 0  #: [-] μ̂_max
@@ -322,11 +323,12 @@ def _slips_too_much(z, kappa, fz, slip_err, mu, p, c):
 
 
 @njit(cache=True)
-def _implausible(z, z_b, fz, p, c):
-    """Whether either force [N] exceeds, by k σ_F, the most a tyre on the prior's highest μ
-    transmits (module docstring, "Implausible forces")."""
+def _implausible(z, z_b, z_r, fz, p, c):
+    """Whether any of the three forces [N] exceeds, by k σ_F, the most a tyre on the prior's
+    highest μ transmits (module docstring, "Implausible forces")."""
     most = _peak_force(fz, c[F_MU_MAX], p) + c[F_LB_SIGMA] * c[F_NOISE]
-    return abs(z) > most or (math.isfinite(z_b) and abs(z_b) > most)
+    return (abs(z) > most or (math.isfinite(z_b) and abs(z_b) > most)
+            or (math.isfinite(z_r) and abs(z_r) > most))
 
 
 @njit(cache=True)
@@ -349,7 +351,7 @@ def _friction_step(mu, w, tmp, idx, log_l, rng, p, c, meas, dt, est):
         v = meas[k, M_SPEED]
         ok = (meas[k, M_OK] > 0.5 and math.isfinite(z) and math.isfinite(kappa) and math.isfinite(fz)
               and v > 0.0)
-        if ok and _implausible(z, meas[k, M_FX_BOUND], fz, p, c):
+        if ok and _implausible(z, meas[k, M_FX_BOUND], meas[k, M_FX_RAW], fz, p, c):
             if not (est[k, EF_DISTRUST] > 0.0):
                 est[k, EF_IMPLAUSIBLE] += 1.0
                 # The low-passes let the fault's first samples through below the ceiling.
@@ -487,14 +489,16 @@ class FrictionPF:
         return self.est
 
     def step(self, fx_n, slip, fz_n, valid, dt_s: float, a_y_m_s2: float = 0.0,
-             speed_m_s: float = math.inf, fx_bound_n=None) -> np.ndarray:
+             speed_m_s: float = math.inf, fx_bound_n=None, fx_raw_n=None) -> np.ndarray:
         """One step for all wheels; each of the first four arguments has shape (4,) (``valid``
         boolean), ``a_y_m_s2`` the axles' lateral force per load, g |F_y,axle| / F_z,axle
         (``M_AY``; the body's a_y in steady cornering; NaN: invalid), ``speed_m_s``
         the wheels' hub speed (scalar or (4,); inf: δκ = slip_uncertainty) and ``fx_bound_n``
-        the force of the lower bound and the step-up test (None: ``fx_n``)."""
+        the force of the lower bound and the step-up test (None: ``fx_n``), ``fx_raw_n`` the
+        unfiltered force of the plausibility test (None: ``fx_n``)."""
         self.meas[:, M_FX] = fx_n
         self.meas[:, M_FX_BOUND] = fx_n if fx_bound_n is None else fx_bound_n
+        self.meas[:, M_FX_RAW] = fx_n if fx_raw_n is None else fx_raw_n
         self.meas[:, M_SLIP] = slip
         self.meas[:, M_FZ] = fz_n
         self.meas[:, M_OK] = valid
