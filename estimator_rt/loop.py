@@ -22,6 +22,16 @@ more about the host than about the code, and the CPU time is what a budget is ju
 Per cycle the loop allocates nothing of its own: the rings, the status vector, the input state
 and one ``can.Message`` per output frame (whose payload is rewritten in place) exist from the
 start. python-can allocates the received ``Message`` objects (and ``virtual`` a copy per send).
+Why an input or an output became invalid is logged by ``validity_log.ValidityLog``, called only
+in a cycle where one of the three validity fields changed (``_validity_changed``).
+
+Stale frames. A bus whose frames have carried wall-clock stamps of the last
+``ARRIVAL_AGE_MAX_NS`` is taken to stamp on the wall clock (until it fails and is reopened);
+a frame on it stamped older than that, but within ``STALE_AGE_MAX_NS``, was queued while the
+loop did not read (a stall, a stopped process): it is dropped, counted in ``frames_stale`` and
+logged, where before it counted as arrived when read and went into the estimates as new.
+Stamps further off are another clock's and keep counting as arrived when read, as do all
+stamps of a bus never seen on the wall clock (relative or monotonic stamps).
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from .filters.sideslip_pf import E_REINIT
 from .io.status import Status, new_status
 from .outputs import Out, new_outputs
 from .slots import InputState
+from .validity_log import ValidityLog
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +61,10 @@ log = logging.getLogger(__name__)
 ARRIVAL_AGE_MAX_NS = 10_000_000_000
 #: Timestamps this far [ns] ahead of the wall clock are still accepted as clock granularity.
 ARRIVAL_AHEAD_MAX_NS = 1_000_000
+#: On a bus that stamps on the wall clock, a stamp older than ARRIVAL_AGE_MAX_NS and at most this
+#: [ns] is a stale frame; one older still is another clock's (0.0 from a source without stamps,
+#: uptime from a monotonic one: decades before the wall clock's now), as on any other bus.
+STALE_AGE_MAX_NS = 86_400 * 1_000_000_000
 
 
 def stamp_age_ns(timestamp_s: float, wall_ns: int) -> int | None:
@@ -64,6 +79,26 @@ def stamp_age_ns(timestamp_s: float, wall_ns: int) -> int | None:
     if -ARRIVAL_AHEAD_MAX_NS <= age <= ARRIVAL_AGE_MAX_NS:
         return age if age > 0 else 0
     return None
+
+
+def stale_age_ns(timestamp_s: float, wall_ns: int) -> int | None:
+    """Age [ns] of a frame whose stamp ``stamp_age_ns`` rejects as too old, when it is a
+    wall-clock stamp of the last ``STALE_AGE_MAX_NS``; else None."""
+    age = wall_ns - round(timestamp_s * 1e9)
+    return age if ARRIVAL_AGE_MAX_NS < age <= STALE_AGE_MAX_NS else None
+
+
+@njit("boolean(float64[::1], float64[::1])", cache=True)
+def _validity_changed(out, prev):
+    """True when SIDESLIP_VALID, FRICTION_VALID or INPUT_VALID differ from ``prev`` (3,), which
+    then takes them. A kernel, because reading them from Python makes three numpy scalars a cycle."""
+    changed = False
+    for i in range(3):
+        v = out[Out.SIDESLIP_VALID + i]
+        if v != prev[i]:
+            prev[i] = v
+            changed = True
+    return changed
 
 
 @njit("void(int64[::1], int64, int64, int64[::1], int64[::1])", cache=True)
@@ -165,6 +200,10 @@ class Loop:
         Ticks run and deadlines skipped since start.
     frames_rx, frames_bad : int
         Frames received, and those the decoder did not accept (unknown ID, too short, remote).
+    frames_stale : int
+        Frames dropped undecoded as stale (module docstring), part of ``frames_rx``.
+    validity_log : ValidityLog
+        Says why inputs and outputs became invalid.
     send_failures : int
         Frames the link could not send (bus closed or refused).
     cpu_ns, lateness_ns : ndarray, shape (history,), int64
@@ -206,10 +245,14 @@ class Loop:
         self.missed = 0
         self.frames_rx = 0
         self.frames_bad = 0
+        self.frames_stale = 0
         self.send_failures = 0
         #: Ticks whose estimator step raised: published as invalid, the filters reset.
         self.step_failures = 0
         self._invalid_out = new_outputs()
+        self.validity_log = ValidityLog(cfg, decoder, estimator, self.state)
+        # The validity fields of new_outputs, which is what ValidityLog starts from.
+        self._validity = np.zeros(3)
         self._stop = False
 
     # ------------------------------------------------------------------ control
@@ -236,6 +279,7 @@ class Loop:
         self.estimator.reset()
         self.decoder.warm_up()
         window_stats(self.cpu_ns, 0, 0, self._scratch, self._stats)
+        _validity_changed(self._invalid_out, self._validity)  # both new_outputs: no change
 
     # ------------------------------------------------------------------ stats
     def stats_ns(self, ring: np.ndarray, n: int) -> tuple[int, int]:
@@ -272,7 +316,8 @@ class Loop:
         bus = "ok" if self.link.healthy(now) else (fault.name.lower() if fault else "closed")
         return (f"cycles {self.cycles}, missed {self.missed}, cpu p99 {cpu_p99 / 1e3:.0f} us max "
                 f"{cpu_max / 1e3:.0f} us, late p99 {late_p99 / 1e3:.0f} us max {late_max / 1e3:.0f} us "
-                f"(last {min(self.cycles, n)} cycles), frames {self.frames_rx} ({self.frames_bad} bad), "
+                f"(last {min(self.cycles, n)} cycles), frames {self.frames_rx} ({self.frames_bad} bad, "
+                f"{self.frames_stale} stale), "
                 f"bus {bus}, {self.link.errors} bus errors, {self.send_failures} unsent")
 
     # ------------------------------------------------------------------ the loop
@@ -292,6 +337,9 @@ class Loop:
         n_all = len(messages)
         n_cycle = self.encoder.n_every_cycle
         failures_seen = link.failures
+        vlog = self.validity_log
+        validity = self._validity
+        wall_stamped = False  # this bus's stamps have been on the wall clock (module docstring)
 
         t0 = clock.now_ns()
         self.t0_ns = t0
@@ -333,9 +381,21 @@ class Loop:
                         continue
                     self.frames_rx += 1
                     now = clock.now_ns()
-                    age = stamp_age_ns(msg.timestamp, clock.wall_ns())
-                    prompt = age is None
-                    t_arr = now if prompt else now - age
+                    wall = clock.wall_ns()
+                    age = stamp_age_ns(msg.timestamp, wall)
+                    if age is not None:
+                        wall_stamped = True
+                        prompt = False
+                        t_arr = now - age
+                    else:
+                        stale = stale_age_ns(msg.timestamp, wall) if wall_stamped else None
+                        if stale is not None:
+                            self.frames_stale += 1
+                            vlog.stale_frame(msg.arbitration_id, msg.is_extended_id, stale * 1e-9,
+                                             self.frames_stale, (now - t0) * 1e-9)
+                            continue
+                        prompt = True
+                        t_arr = now
                 else:
                     msg, t_arr, held = held, held_ns, None
                 if t_arr > deadline:
@@ -349,17 +409,23 @@ class Loop:
                 # and the senders' counters with them (a reopened bus may resume anywhere).
                 failures_seen = link.failures
                 held = None
+                wall_stamped = False  # a reopened bus is judged afresh
                 state.reset()
                 self.decoder.reset_checks()
 
+            t_tick = (deadline - t0) * 1e-9
+            failed = False
             try:
-                out = step(state, (deadline - t0) * 1e-9)
+                out = step(state, t_tick)
             except Exception:  # nothing escapes a tick: publish the cycle invalid and start afresh
+                failed = True
                 self.step_failures += 1
                 if self.step_failures == 1:
                     log.exception("estimator step failed; publishing invalid estimates, filters reset")
                 self.estimator.reset()
                 out = self._invalid_out
+            if _validity_changed(out, validity):
+                vlog.changed(out, t_tick, failed)
             with_status = self.cycles % self.status_every == 0
             if with_status:
                 self._update_status(now)
@@ -368,8 +434,10 @@ class Loop:
                 dst[i][:] = payloads[i]
                 if not link.send(messages[i]):
                     self.send_failures += 1
-            if with_status and self.housekeeping is not None:
-                self.housekeeping(self, now)
+            if with_status:
+                vlog.flush(t_tick)
+                if self.housekeeping is not None:
+                    self.housekeeping(self, now)
             if refill is not None:
                 refill()  # the next step's normals, drawn once this cycle's frames are out
 

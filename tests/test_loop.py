@@ -360,6 +360,88 @@ def test_each_tick_sees_the_frames_that_arrived_before_it_with_or_without_receiv
     assert loop.frames_rx == sum(t <= deadlines[-1] for t in times)
 
 
+# ------------------------------------------------------------------ stale frames
+
+#: A fake clock on a wall-clock epoch: a frame stamped 0.0 is decades old, as it is on a real bus.
+WALL_EPOCH_NS = 1_700_000_000 * 1_000_000_000
+
+
+def test_a_frame_stamped_long_ago_on_a_wall_clock_bus_is_dropped_counted_and_logged(caplog):
+    """Stamped frames make the bus a wall-clock one; then a frame stamped 60 s before it arrived,
+    and a backlog of 500 such, are dropped undecoded, counted, and logged under the rate limit.
+    A frame stamped 0.0 (no stamp) still counts as arrived when read."""
+    clock = FakeClock(WALL_EPOCH_NS)
+    t0 = clock.t
+    imu = DB.get_message_by_name("IMU_Data")
+
+    def frame(t, yaw, stamp_ns):
+        data = imu.encode({s.name: 0 for s in imu.signals} | {"YawRate": yaw})
+        return t, can.Message(timestamp=stamp_ns * 1e-9, arbitration_id=imu.frame_id, data=data,
+                              is_extended_id=False)
+
+    frames = [frame(t0 + 5_000_000 + i * 10_000_000, 1.0, t0 + 5_000_000 + i * 10_000_000) for i in range(60)]
+    t_old = t0 + 200_000_000 + 2_000_000
+    frames.append(frame(t_old, 50.0, t_old - 60_000_000_000))
+    t_backlog = t0 + 300_000_000 + 2_000_000
+    frames += [frame(t_backlog, 50.0, t_backlog - 60_000_000_000 - i * 1_000_000) for i in range(500)]
+    t_unstamped = t0 + 400_000_000 + 2_000_000
+    frames.append(frame(t_unstamped, 20.0, 0))
+    frames.sort(key=lambda f: f[0])
+    loop, est, _ = make_loop(clock, [FakeBus(clock, frames, record=False)], record=False)
+    seen = []
+    step = est.step
+    est.step = lambda inputs, t_s: (seen.append(float(inputs.value[Slot.YAW_RATE])), step(inputs, t_s))[1]
+    with caplog.at_level(logging.WARNING, logger="estimator_rt"):
+        loop.run(max_cycles=500)  # 2 s: the rate-limit window after the backlog has passed
+    assert loop.frames_stale == 501 and loop.frames_rx == 562 and loop.frames_bad == 0
+    assert not np.any(np.isclose(np.degrees(seen), 50.0))  # no stale frame was decoded
+    assert np.any(np.isclose(np.degrees(seen), 20.0))  # the unstamped one was
+    stale = [r.getMessage() for r in caplog.records if "dropped as stale" in r.getMessage()]
+    assert stale[0] == ("frame 0x130 (IMU_Data) stamped 60.0 s ago on a bus whose stamps are on the wall "
+                        "clock: dropped as stale (1 since start)")
+    assert len(stale) == 4  # BURST lines, then the flush with the count of the rest
+    assert stale[-1].endswith("dropped as stale (501 since start) (498 more in 1.0 s not logged: rate limit)")
+    assert "frames 562 (0 bad, 501 stale)" in loop.summary()
+
+
+@pytest.mark.parametrize("stamps", ["relative", "monotonic", "wall"])
+def test_virtual_bus_stamps_on_another_clock_count_as_arrived_when_read(stamps):
+    """On python-can's virtual interface with the senders' own stamps: relative (from 0) and
+    monotonic stamps are another clock's, so the frames count as arrived when read, as before
+    stale frames were dropped; only on a wall-clock bus is a frame stamped 60 s ago stale."""
+    import dataclasses
+    import time
+
+    cfg = dataclasses.replace(CFG, bus=dataclasses.replace(CFG.bus, interface="virtual",
+                                                           channel=f"stamps-{stamps}-{os.getpid()}"))
+    decoder, encoder = load_codec(cfg)
+    est = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
+    link = BusLink(cfg.bus, decoder.can_filters)
+    link.open()
+    loop = Loop(cfg, est, decoder, encoder, link)
+    loop.warm_up()
+    imu = DB.get_message_by_name("IMU_Data")
+    data = imu.encode({s.name: 0 for s in imu.signals} | {"YawRate": 1.0})
+    sender = can.Bus(interface="virtual", channel=cfg.bus.channel, preserve_timestamps=stamps != "wall")
+    old = can.Bus(interface="virtual", channel=cfg.bus.channel, preserve_timestamps=True)
+    try:
+        base = {"relative": 0.0, "monotonic": time.monotonic(), "wall": 0.0}[stamps]
+        for i in range(5):
+            sender.send(can.Message(timestamp=base + 0.01 * i, arbitration_id=imu.frame_id, data=data,
+                                    is_extended_id=False))
+        if stamps == "wall":
+            old.send(can.Message(timestamp=time.time() - 60.0, arbitration_id=imu.frame_id, data=data,
+                                 is_extended_id=False))
+        loop.run(max_cycles=5)
+    finally:
+        sender.shutdown()
+        old.shutdown()
+        link.close()
+    assert loop.frames_bad == 0
+    assert (loop.frames_rx, loop.frames_stale) == ((6, 1) if stamps == "wall" else (5, 0))
+    assert int(est.out[Out.INPUT_VALID]) >> Slot.YAW_RATE & 1  # decoded, and fresh
+
+
 # ------------------------------------------------------------------ bus failure
 
 

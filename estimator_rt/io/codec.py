@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from cantools.database.can import Message, Signal
@@ -77,6 +78,17 @@ def _range_limits(sig: Signal) -> tuple[bool, float, float]:
     return True, float(lo) - tol, float(hi) + tol
 
 
+class SlotSource(NamedTuple):
+    """Where a mapped slot's value comes from, for the log's reasons (``validity_log``)."""
+
+    message: str
+    signal: str
+    #: Index of the message in ``InputDecoder.messages``.
+    message_index: int
+    #: The DBC [min|max] a value must lie in (physical units), None when not checked.
+    dbc_range: tuple[float, float] | None
+
+
 class InputDecoder:
     """Compiled decoder of the signal map: frame → InputState slots.
 
@@ -101,6 +113,13 @@ class InputDecoder:
         ``accepted``, ``rejected_unknown_id``, ``rejected_short``).
     out_of_range : ndarray, shape (N_SLOTS,), int64
         Per slot, values decoded as NaN because they fell outside the DBC range.
+    messages : tuple of str
+        Names of the mapped input messages, in the order ``short_counts`` and
+        ``SlotSource.message_index`` index them.
+    short_counts : ndarray, shape (len(messages),), int64
+        Per message, frames rejected as shorter than its DLC (their sum is ``rejected_short``).
+    slot_sources : dict of int to SlotSource
+        Per mapped slot: its message, signal and checked DBC range.
     checked_messages : tuple of str
         Names of the input messages with E2E checks (``cfg.checks``), in row order of
         ``check_counts``.
@@ -149,17 +168,25 @@ class InputDecoder:
 
         checks = self._check_rows(cfg, groups)
         rows_i, rows_f = [], []
-        self._std: dict[int, tuple[int, int, int, int]] = {}
-        self._ext: dict[int, tuple[int, int, int, int]] = {}
-        for gk, (_dbc, msg, members) in groups.items():
+        self._std: dict[int, tuple[int, int, int, int, int]] = {}
+        self._ext: dict[int, tuple[int, int, int, int, int]] = {}
+        self.messages = tuple(msg.name for _dbc, msg, _m in groups.values())
+        self.short_counts = np.zeros(len(groups), dtype=np.int64)
+        self._msg_check_row: list[int] = []
+        self.slot_sources: dict[int, SlotSource] = {}
+        for i, (gk, (_dbc, msg, members)) in enumerate(groups.items()):
             frame_id, ext = gk
             lo = len(rows_i)
             for slot, scfg, sig, sign_sig in members:
                 ri, rf = self._row(slot, scfg, sig, sign_sig)
                 rows_i.append(ri)
                 rows_f.append(rf)
+                checked = ri[k.D_RANGE] != 0
+                self.slot_sources[slot] = SlotSource(msg.name, sig.name, i,
+                                                     (sig.minimum, sig.maximum) if checked else None)
             m = checks[gk] if gk in checks else -1
-            (self._ext if ext else self._std)[frame_id] = (lo, len(rows_i), int(msg.length), m)
+            self._msg_check_row.append(m)
+            (self._ext if ext else self._std)[frame_id] = (lo, len(rows_i), int(msg.length), m, i)
         self._itab = np.array(rows_i, dtype=np.int64).reshape(-1, k.D_NCOLS)
         self._ftab = np.array(rows_f, dtype=np.float64).reshape(-1, k.DF_NCOLS)
         self.frame_ids = tuple(fid for fid, _ in groups)
@@ -300,23 +327,39 @@ class InputDecoder:
             self.counters[k.C_UNKNOWN_ID] += 1
             return False
         try:
-            return self._decode(data, entry, t_s, state)
+            ok = self._decode(data, entry, t_s, state)
         except TypeError:
             # Not one of the payload types compiled for (a list, a strided array): convert once.
             if isinstance(data, np.ndarray):
                 buf = np.ascontiguousarray(data, dtype=np.uint8)
             else:
                 buf = np.frombuffer(bytearray(data), dtype=np.uint8)
-            return self._decode(buf, entry, t_s, state)
+            ok = self._decode(buf, entry, t_s, state)
+        if not ok and len(data) < entry[2]:
+            self.short_counts[entry[4]] += 1  # the kernel counts all messages' together
+        return ok
 
     def _decode(self, data, entry, t_s: float, state: InputState) -> bool:
-        lo, hi, min_len, m = entry
+        lo, hi, min_len, m, _i = entry
         if m < 0:
             return k._decode_frame(data, lo, hi, min_len, self._itab, self._ftab, t_s,
                                    state.value, state.t_rx_s, self._counts)
         return k._decode_checked_frame(data, m, lo, hi, min_len, self._itab, self._ftab, t_s,
                                        state.value, state.t_rx_s, self._counts, self._mtab, self._mf,
                                        self._crc, self.check_counts)
+
+    def message_name(self, frame_id: int, is_extended: bool = False) -> str | None:
+        """Name of the mapped message with this ID; None for an ID the map does not read."""
+        entry = (self._ext if is_extended else self._std).get(frame_id)
+        return self.messages[entry[4]] if entry is not None else None
+
+    def dropped(self, message: int) -> tuple[int, int, int]:
+        """Frames of message index ``message`` dropped so far: (too short, checksum, counter)."""
+        m = self._msg_check_row[message]
+        if m < 0:
+            return int(self.short_counts[message]), 0, 0
+        row = self.check_counts[m]
+        return int(self.short_counts[message]), int(row[k.CC_CHECKSUM]), int(row[k.CC_REPEAT])
 
     @property
     def rejected_checksum(self) -> int:
@@ -343,6 +386,7 @@ class InputDecoder:
     def reset_counters(self) -> None:
         self._counts[:] = 0
         self.check_counts[:] = 0
+        self.short_counts[:] = 0
 
     def warm_up(self) -> None:
         """Decode a zero payload of every mapped message into throwaway inputs, then forget it.
@@ -352,7 +396,7 @@ class InputDecoder:
         """
         scratch = InputState()
         for table, extended in ((self._std, False), (self._ext, True)):
-            for frame_id, (_lo, _hi, min_len, _m) in table.items():
+            for frame_id, (_lo, _hi, min_len, _m, _i) in table.items():
                 self.decode(frame_id, bytearray(min_len), 0.0, scratch, extended)
         self.reset_counters()
         self.reset_checks()
