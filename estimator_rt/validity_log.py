@@ -38,6 +38,7 @@ import numpy as np
 
 from . import conditioning as cond
 from .config import Config
+from .filters.friction_pf import EF_DISTRUST
 from .models.longitudinal_speed import SOURCE_REFERENCE, SOURCE_WHEELS
 from .outputs import Out
 from .slots import BRAKE_TORQUE, DRIVE_TORQUE, N_SLOTS, WHEEL_SPEED, InputState, Slot
@@ -251,6 +252,13 @@ class ValidityLog:
         bad = self._invalid(self._fr_needs[w])
         if bad:
             return logging.WARNING, f"inputs {bad} invalid"
+        distrust = self._estimator.friction.est[:, EF_DISTRUST]
+        if distrust[w] > 0.0:
+            return logging.WARNING, (f"wheel force implausible (more than a tyre on friction.mu_max carries: "
+                                     f"a wrong torque or wheel-speed sample), not used for {distrust[w]:.2f} s")
+        others = [_WHEELS[k] for k in range(4) if distrust[k] > 0.0]
+        if others:
+            return logging.WARNING, f"wheel force {', '.join(others)} implausible, so the axles' lateral force unknown"
         return (self._speed_cause(out, self._min_fr, "friction.min_speed_m_s", logging.DEBUG)
                 or (logging.DEBUG, "not excited (too little slip or force to learn from, or r settling)"))
 

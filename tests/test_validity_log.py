@@ -213,3 +213,27 @@ def test_a_failed_step_is_said_by_the_outputs_it_invalidates(cornering_frames, c
     assert errors[0].startswith("estimator step failed")  # the loop's one traceback
     assert "sideslip output invalid: the estimator step failed" in errors
     assert not lines(caplog, "input ", logging.WARNING)  # the inputs themselves stayed valid
+
+
+def test_a_wrong_wheel_force_is_said_by_the_friction_outputs_it_closes(tmp_path, caplog):
+    """One sealed BrakeTorqueFL frame of 8190 N·m while both front wheels are estimating
+    (``reliability.wrong_sample``): front-left's output names the implausible force, front-right's
+    (whose gate reads the axles' lateral force, which holds front-left's F_x) names front-left."""
+    from estimator_rt import reliability as rel
+    from estimator_rt.offline import read_log
+    from estimator_rt.sim import simulate
+
+    sim = simulate("braking_mu_step_strong", CFG.vehicle, tmp_path, seed=3, noise=True)
+    frames, t_wrong = rel.with_wrong_sample(CFG, list(read_log(sim.log_path)), "BrakeTorques", "BrakeTorqueFL",
+                                            8190.0, rel.WRONG_SAMPLE_T_S)
+    t_first = frames[0].timestamp
+    clock = FakeClock(int(round(t_first * 1e9)) - P_NS)
+    with caplog.at_level(logging.DEBUG, logger=LOGGER):
+        _loop, est = run_drive(frames, clock, int((t_wrong - t_first + 0.3) / (P_NS * 1e-9)))
+    fl = [r for r in lines(caplog, "friction output FL invalid: wheel force implausible")]
+    assert len(fl) == 1 and fl[0].levelno == logging.WARNING, [r.getMessage() for r in fl]
+    assert "a wrong torque or wheel-speed sample" in fl[0].getMessage()
+    fr = lines(caplog, "friction output FR invalid: wheel force FL implausible", logging.WARNING)
+    assert len(fr) == 1
+    # Nothing else was wrong: no input said invalid.
+    assert not lines(caplog, "input ", logging.WARNING)

@@ -101,17 +101,21 @@ availability state per wheel is
 
 Implausible forces. A torque or wheel-speed sample that is sealed, in its DBC range and wrong
 (one BrakeTorqueFL frame of 8190 N·m in ``cornering_braking``) gives a force no tyre transmits,
-and the held bound kept it: μ_lo = 3.8 for a second before this test. A wheel whose z or z_b
-exceeds the most a tyre on the prior's highest μ carries, F_z (1 + q (F_z − F_zN)) ``mu_max`` +
-k σ_F, is distrusted: its measurement is not used (the gate is shut, no bound is taken) until
-``implausible_hold_time`` has passed since the last implausible step, five time constants of the
-slower of the two force low-passes (0.16 s), by when the fault has left both forces. The
-low-passes let the fault's first step through below that ceiling, so at the onset the held
-bound and the confidence drop to 0 (the wheel says nothing rather than what the fault lifted);
-``EF_IMPLAUSIBLE`` counts the onsets. On the thirteen simulated manoeuvres the largest sample
-bound is 0.96 (ceiling 1.2) and no wheel was ever distrusted, so the outputs are bit-identical to
-those without the test. A fault that stays under the ceiling is not caught: one frame of 3000 N·m
-on the same drive still lifts μ_lo to 1.11 on μ = 1 for its decay (README, "Faults").
+and the held bound kept it: μ_lo = 3.8 for a second before this test. A wheel whose z, z_b or
+unfiltered force z_r exceeds the most a tyre on the prior's highest μ carries,
+F_z (1 + q (F_z − F_zN)) ``mu_max`` + k σ_F, is distrusted: its measurement is not used (the gate
+is shut, no bound is taken) until ``implausible_hold_time`` has passed since the last implausible
+step, five time constants of the slower of the two force low-passes (0.16 s), by when the fault
+has left both forces. z_r (``M_FX_RAW``) is eq. (4) on the torques and the last two wheel-speed
+samples as received: the low-passes spread one wrong sample over several steps and under the
+ceiling (one frame of 3000 N·m or a wheel speed of 0 lifted μ_lo to 1.11 / 1.14 on μ = 1 through
+z_b), where the sample's own force is far above it, and it shows on the step the sample arrives.
+Should a fault still show in z or z_b first, at the onset the held bound and the confidence drop
+to 0 (the wheel says nothing rather than what the fault lifted); ``EF_IMPLAUSIBLE`` counts the
+onsets. On the thirteen simulated manoeuvres the largest force of the three is 0.96 of the
+ceiling, and no wheel was distrusted on them or on 30 more seeded drives, so the outputs are
+bit-identical to those without the test. A wrong sample whose own force stays under the ceiling
+is not caught (README, "Wrong values that pass every check").
 """
 
 import math
