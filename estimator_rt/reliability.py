@@ -663,7 +663,8 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                      f"{_fmt_mu(w['wheel_clean'])}), axles {_fmt_mu(w['axle_wrong'])} (clean "
                      f"{_fmt_mu(w['axle_clean'])}); a bound above the true μ + 0.05 for "
                      f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); faults seen "
-                     f"(wheel force, yaw-rate steps) {w['faults_wrong']}; violations {w['violations_wrong']}"))
+                     f"(wheel force, yaw-rate steps) {w['faults_wrong']}; "
+                     f"violations {w['violations_wrong']}"))
     say("filter corruption")
     cf = _corrupt_filters(cfg, frames, 2.5)
     res["corruption"] = cf

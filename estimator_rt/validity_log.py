@@ -254,11 +254,13 @@ class ValidityLog:
             return logging.WARNING, f"inputs {bad} invalid"
         distrust = self._estimator.friction.est[:, EF_DISTRUST]
         if distrust[w] > 0.0:
-            return logging.WARNING, (f"wheel force implausible (more than a tyre on friction.mu_max carries: "
-                                     f"a wrong torque or wheel-speed sample), not used for {distrust[w]:.2f} s")
+            return logging.WARNING, ("wheel force implausible (more than a tyre on friction.mu_max "
+                                     "carries: a wrong torque or wheel-speed sample), not used for "
+                                     f"{distrust[w]:.2f} s")
         others = [_WHEELS[k] for k in range(4) if distrust[k] > 0.0]
         if others:
-            return logging.WARNING, f"wheel force {', '.join(others)} implausible, so the axles' lateral force unknown"
+            return logging.WARNING, (f"wheel force {', '.join(others)} implausible, so the axles' "
+                                     "lateral force unknown")
         return (self._speed_cause(out, self._min_fr, "friction.min_speed_m_s", logging.DEBUG)
                 or (logging.DEBUG, "not excited (too little slip or force to learn from, or r settling)"))
 

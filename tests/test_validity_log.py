@@ -224,8 +224,8 @@ def test_a_wrong_wheel_force_is_said_by_the_friction_outputs_it_closes(tmp_path,
     from estimator_rt.sim import simulate
 
     sim = simulate("braking_mu_step_strong", CFG.vehicle, tmp_path, seed=3, noise=True)
-    frames, t_wrong = rel.with_wrong_sample(CFG, list(read_log(sim.log_path)), "BrakeTorques", "BrakeTorqueFL",
-                                            8190.0, rel.WRONG_SAMPLE_T_S)
+    frames, t_wrong = rel.with_wrong_sample(CFG, list(read_log(sim.log_path)), "BrakeTorques",
+                                            "BrakeTorqueFL", 8190.0, rel.WRONG_SAMPLE_T_S)
     t_first = frames[0].timestamp
     clock = FakeClock(int(round(t_first * 1e9)) - P_NS)
     with caplog.at_level(logging.DEBUG, logger=LOGGER):
