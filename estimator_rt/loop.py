@@ -204,6 +204,8 @@ class Loop:
         Frames dropped undecoded as stale (module docstring), part of ``frames_rx``.
     validity_log : ValidityLog
         Says why inputs and outputs became invalid.
+    validity_log_failures : int
+        Calls into it that raised (a bug there costs its lines, never the cycle's frames).
     send_failures : int
         Frames the link could not send (bus closed or refused).
     cpu_ns, lateness_ns : ndarray, shape (history,), int64
@@ -249,6 +251,7 @@ class Loop:
         self.send_failures = 0
         #: Ticks whose estimator step raised: published as invalid, the filters reset.
         self.step_failures = 0
+        self.validity_log_failures = 0
         self._invalid_out = new_outputs()
         self.validity_log = ValidityLog(cfg, decoder, estimator, self.state)
         # The validity fields of new_outputs, which is what ValidityLog starts from.
@@ -280,6 +283,13 @@ class Loop:
         self.decoder.warm_up()
         window_stats(self.cpu_ns, 0, 0, self._scratch, self._stats)
         _validity_changed(self._invalid_out, self._validity)  # both new_outputs: no change
+
+    def _validity_log_failed(self) -> None:
+        """A call into the validity log raised: logged once and counted; the cycle goes on to
+        send its frames."""
+        self.validity_log_failures += 1
+        if self.validity_log_failures == 1:
+            log.exception("validity log failed; estimates and status still go out")
 
     # ------------------------------------------------------------------ stats
     def stats_ns(self, ring: np.ndarray, n: int) -> tuple[int, int]:
@@ -391,8 +401,11 @@ class Loop:
                         stale = stale_age_ns(msg.timestamp, wall) if wall_stamped else None
                         if stale is not None:
                             self.frames_stale += 1
-                            vlog.stale_frame(msg.arbitration_id, msg.is_extended_id, stale * 1e-9,
-                                             self.frames_stale, (now - t0) * 1e-9)
+                            try:
+                                vlog.stale_frame(msg.arbitration_id, msg.is_extended_id, stale * 1e-9,
+                                                 self.frames_stale, (now - t0) * 1e-9)
+                            except Exception:
+                                self._validity_log_failed()
                             continue
                         prompt = True
                         t_arr = now
@@ -425,7 +438,10 @@ class Loop:
                 self.estimator.reset()
                 out = self._invalid_out
             if _validity_changed(out, validity):
-                vlog.changed(out, t_tick, failed)
+                try:
+                    vlog.changed(out, t_tick, failed)
+                except Exception:
+                    self._validity_log_failed()
             with_status = self.cycles % self.status_every == 0
             if with_status:
                 self._update_status(now)
@@ -435,7 +451,10 @@ class Loop:
                 if not link.send(messages[i]):
                     self.send_failures += 1
             if with_status:
-                vlog.flush(t_tick)
+                try:
+                    vlog.flush(t_tick)
+                except Exception:
+                    self._validity_log_failed()
                 if self.housekeeping is not None:
                     self.housekeeping(self, now)
             if refill is not None:

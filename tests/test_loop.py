@@ -549,3 +549,28 @@ def test_an_estimator_exception_is_published_invalid_and_the_loop_goes_on(caplog
     side = decoded(bus.sent, "EST_Sideslip")
     assert len(side) == 10  # a frame every cycle, the failed ones included
     assert [d["SideslipValid"] for _, d in side][3:5] == [0, 0]
+
+
+def test_a_fault_in_the_validity_log_costs_its_lines_not_the_frames(caplog):
+    """The validity log runs only when a validity field changes, and its flush on status cycles:
+    an exception in it is logged once and counted, and every cycle still sends."""
+    clock = FakeClock()
+    bus = FakeBus(clock)
+    decoder, encoder = load_codec(CFG)
+    est = FailingEstimator(CFG, decoder, clock, fail_at=(3, 6))
+    link = BusLink(CFG.bus, decoder.can_filters, opener=lambda _c, _f: bus, clock=clock)
+    link.open()
+    loop = Loop(CFG, est, decoder, encoder, link, clock=clock)
+    loop.warm_up()
+    est.ticks.clear()
+
+    def broken(*_args):
+        raise KeyError("injected")
+
+    loop.validity_log.changed = broken
+    loop.validity_log.flush = broken
+    with caplog.at_level(logging.ERROR, logger="estimator_rt"):
+        loop.run(max_cycles=10)
+    assert loop.cycles == 10 and loop.validity_log_failures >= 1
+    assert sum("validity log failed" in r.getMessage() for r in caplog.records) == 1
+    assert len(decoded(bus.sent, "EST_Sideslip")) == 10
