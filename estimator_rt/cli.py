@@ -111,6 +111,18 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _int_from(lo: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < lo:
+            raise argparse.ArgumentTypeError(f"expected an integer ≥ {lo}, got {text!r}")
+        return value
+    return parse
+
+
 def cmd_simulate(args) -> int:
     from .sim import MANOEUVRES, simulate
 
@@ -126,10 +138,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .offline import read_csv
-    from .report import align, evaluation_table, plot_evaluation
+    from .report import evaluation_table, load_aligned, plot_evaluation
 
-    a = align(read_csv(args.estimates), read_csv(args.truth))
+    a = load_aligned(args.estimates, args.truth)
     print(evaluation_table(a))
     if args.plot:
         try:
@@ -305,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("manoeuvre")
     s.add_argument("--out", required=True, help="directory for <manoeuvre>.log and <manoeuvre>_truth.csv")
     s.add_argument("--config", help="config whose vehicle to simulate")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_int_from(0), default=0)
     s.add_argument("--no-noise", action="store_true", help="perfect sensors")
     s.set_defaults(func=cmd_simulate)
 
@@ -323,8 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "dropouts, flood, faults (issue #6)")
     s.add_argument("--config")
     s.add_argument("--out", default="out/bench")
-    s.add_argument("--steps", type=int, default=20000, help="iterations per timing")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--steps", type=_int_from(1), default=20000, help="iterations per timing")
+    s.add_argument("--seed", type=_int_from(0), default=0)
     s.add_argument("--all-estimators", action="store_true",
                    help="with accuracy: every sideslip estimator (issue 7) in one table, a PNG per manoeuvre")
     s.set_defaults(func=cmd_bench)
@@ -332,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="simulate drives, replay them offline, print accuracy, write PNGs")
     s.add_argument("--out", default="out/demo")
     s.add_argument("--config")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_int_from(0), default=0)
     s.add_argument("--manoeuvres", nargs="+", default=["sine_steer", "braking_mu_step_strong"])
     s.set_defaults(func=cmd_demo)
     return p
@@ -347,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CodecError) as exc:
         print(f"estimator-rt: {exc}", file=sys.stderr)
         return 2
-    except (EstimatorError, ValueError) as exc:
+    except (EstimatorError, ValueError, OSError) as exc:
         print(f"estimator-rt: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -22,6 +23,9 @@ from .errors import ConfigError
 from .slots import SLOT_KEYS
 
 G = 9.80665  # [m/s²] standard gravity
+#: Largest filter seed: the generators keep 64 bits of it (``filters.rng.new_state``), so a larger
+#: seed would silently give the stream of a smaller one.
+SEED_MAX = 2**64 - 1
 
 
 def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> dict:
@@ -250,8 +254,9 @@ class BaselineConfig:
     #: P0 = 0 has no Cholesky factor).
     ukf_r: tuple[float, ...] = (47.4, 12.3, 0.0243)
     ukf_q: tuple[float, ...] = (0.1, 0.0075, 0.1)
-    #: Sigma-point parameters: Task 2.c kept the toolbox defaults α = 1, β = 0, κ = 3 − n.
-    ukf_alpha: float = field(default=1.0, metadata=_positive())
+    #: Sigma-point parameters: Task 2.c kept the toolbox defaults α = 1, β = 0, κ = 3 − n. Below
+    #: α = 1e-4, n + λ = α²(n + κ) rounds to 0 next to n and the weights divide by it.
+    ukf_alpha: float = field(default=1.0, metadata=_range(1e-4, None))
     ukf_beta: float = field(default=0.0, metadata=_range(0.0, None))
     ukf_kappa: float = field(default=0.0, metadata=_range(0.0, None))
     #: Washout time constant T [s] (Task 1.c) and the adaptive T of Task 1.f: T rises linearly
@@ -269,7 +274,7 @@ class SideslipConfig:
 
     particles: int = field(default=10, metadata=_range(1, 1_000_000))
     resampling: Literal["paper", "systematic"] = "paper"
-    seed: int = field(default=1, metadata=_range(0, None))
+    seed: int = field(default=1, metadata=_range(0, SEED_MAX))
     #: Process noise std per step of v_y [m/s] and r [rad/s] (n_x in eq. 4a).
     process_noise_v_y_m_s: float = field(default=0.02, metadata=_range(0.0, None))
     process_noise_r_rad_s: float = field(default=0.002, metadata=_range(0.0, None))
@@ -352,7 +357,7 @@ class FrictionConfig:
 
     particles: int = field(default=50, metadata=_range(1, 1_000_000))
     strategy: Literal["fixed", "sampled"] = "sampled"
-    seed: int = field(default=2, metadata=_range(0, None))
+    seed: int = field(default=2, metadata=_range(0, SEED_MAX))
     mu_min: float = field(default=0.1, metadata=_range(0.0, 5.0))
     mu_max: float = field(default=1.2, metadata=_range(0.0, 5.0, lo_open=True))
     #: Std of the F_x "measurement" from the wheel equilibrium, eq. (4) [N].
@@ -442,17 +447,60 @@ class Config:
 # --------------------------------------------------------------------------- loading
 
 
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 numbers such as ``4e-3`` as floats.
+
+    YAML 1.1 (PyYAML) wants a dot in the mantissa and would make ``period_s: 4e-3`` a string.
+    """
+
+
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9]+[eE][-+]?[0-9]+$"),
+                              list("-+0123456789"))
+
+
+def _check_unique_keys(node: yaml.Node, path: Path, prefix: str, seen: set[int]) -> None:
+    # PyYAML keeps the last of two equal keys without a word; the first one may be the one meant.
+    if id(node) in seen:  # an alias: checked where its anchor is, and may be recursive
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _check_unique_keys(item, path, f"{prefix}[{i}]", seen)
+    elif isinstance(node, yaml.MappingNode):
+        lines: dict[str, int] = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            dotted = f"{prefix}.{key_node.value}" if prefix else str(key_node.value)
+            line = key_node.start_mark.line + 1
+            if key_node.value in lines:
+                raise ConfigError(path, dotted, f"given twice, at lines {lines[key_node.value]} and {line}")
+            lines[key_node.value] = line
+            _check_unique_keys(value_node, path, dotted, seen)
+
+
 def _read_yaml(path: Path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(path, "", f"cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(path, "", f"not UTF-8 text (byte {exc.start}): a config file is YAML in UTF-8"
+                          ) from exc
     try:
-        data = yaml.safe_load(text)
+        loader = _Loader(text)  # the reader refuses control characters here already
+        try:
+            node = loader.get_single_node()
+            if node is not None:
+                _check_unique_keys(node, path, "", set())
+            data = loader.construct_document(node) if node is not None else None
+        finally:
+            loader.dispose()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(path, "", f"not valid YAML{where}") from exc
+        problem = getattr(exc, "problem", None) or getattr(exc, "reason", None)
+        raise ConfigError(path, "", f"not valid YAML{where}" + (f": {problem}" if problem else "")) from exc
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -502,10 +550,7 @@ def _convert(tp: Any, raw: Any, file: Path, key: str, base_dir: Path) -> Any:
     if tp is Path:
         if not isinstance(raw, str):
             raise ConfigError(file, key, f"expected a file path, got {type(raw).__name__}")
-        path = (base_dir / raw).resolve()
-        if not path.is_file():
-            raise ConfigError(file, key, f"no such file: {path}")
-        return path
+        return _existing_file(base_dir, raw, file, key)
     if tp is bool:
         if not isinstance(raw, bool):
             raise ConfigError(file, key, f"expected true or false, got {raw!r}")
@@ -546,13 +591,41 @@ def _build(cls: type, raw: dict, file: Path, prefix: str, base_dir: Path) -> Any
     return cls(**kwargs)
 
 
+def _existing_file(base_dir: Path, raw: str, file: Path, key: str) -> Path:
+    path = (base_dir / raw).resolve()
+    if not path.is_file():
+        raise ConfigError(file, key, f"not a file: {path}" if path.exists() else f"no such file: {path}")
+    return path
+
+
 def _load_vehicle(raw: Any, file: Path) -> VehicleConfig:
     if isinstance(raw, str):
-        vfile = (file.parent / raw).resolve()
-        return _build(VehicleConfig, _read_yaml(vfile), vfile, "", vfile.parent)
-    if isinstance(raw, dict):
-        return _build(VehicleConfig, raw, file, "vehicle", file.parent)
-    raise ConfigError(file, "vehicle", "expected a file path or a mapping of vehicle parameters")
+        vfile = _existing_file(file.parent, raw, file, "vehicle")
+        vehicle, vfile, prefix = _build(VehicleConfig, _read_yaml(vfile), vfile, "", vfile.parent), vfile, ""
+    elif isinstance(raw, dict):
+        vehicle, vfile, prefix = _build(VehicleConfig, raw, file, "vehicle", file.parent), file, "vehicle."
+    else:
+        raise ConfigError(file, "vehicle", "expected a file path or a mapping of vehicle parameters")
+    _check_vehicle(vehicle, vfile, prefix)
+    return vehicle
+
+
+def _check_vehicle(v: VehicleConfig, file: Path, prefix: str) -> None:
+    """Parameters each in range that together describe no car: the models would divide by ≤ 0."""
+    if v.a1_m >= v.wheelbase_m:
+        raise ConfigError(file, f"{prefix}a1_m", f"must be below wheelbase_m ({v.wheelbase_m})")
+    tipping = v.mass_kg * G * (v.cg_height_m - v.roll_axis_height_m)
+    if v.roll_stiffness_front_n_m_rad + v.roll_stiffness_rear_n_m_rad <= tipping:
+        raise ConfigError(file, f"{prefix}roll_stiffness_front_n_m_rad",
+                          "plus roll_stiffness_rear_n_m_rad must exceed m·g·(cg_height_m − "
+                          f"roll_axis_height_m) = {tipping:.0f} N·m/rad, else the body has no roll "
+                          "equilibrium")
+    pl = v.pacejka_lateral
+    fz_max = max(v.static_axle_load_n)  # the heavier axle on one wheel: the most a tyre carries cornering
+    if pl.a1 * fz_max + pl.a2 <= 0:
+        raise ConfigError(file, f"{prefix}pacejka_lateral.a1",
+                          f"with a2 = {pl.a2} gives a peak friction a1·F_z + a2 ≤ 0 at F_z = {fz_max:.0f} N "
+                          "(the heavier axle's static load on one wheel)")
 
 
 def load_config(path: str | Path) -> Config:
@@ -574,16 +647,17 @@ def load_config(path: str | Path) -> Config:
 
 
 def _check_consistency(cfg: Config, file: Path) -> None:
-    for key in cfg.signals:
+    for key, sig in cfg.signals.items():
         if key not in SLOT_KEYS:
             raise ConfigError(file, f"signals.{key}", f"unknown input slot (known: {', '.join(SLOT_KEYS)})")
+        if sig.factor == 0:
+            raise ConfigError(file, f"signals.{key}.factor",
+                              "must not be 0: every value would read as the offset")
     if cfg.friction.mu_min >= cfg.friction.mu_max:
         raise ConfigError(file, "friction.mu_min", f"must be below friction.mu_max ({cfg.friction.mu_max})")
     if cfg.friction.excitation_hold > cfg.friction.excitation_min:
         raise ConfigError(file, "friction.excitation_hold",
                           f"must be at most friction.excitation_min ({cfg.friction.excitation_min})")
-    if cfg.vehicle.a1_m >= cfg.vehicle.wheelbase_m:
-        raise ConfigError(file, "a1_m", f"must be below wheelbase_m ({cfg.vehicle.wheelbase_m})")
     for name, chk in cfg.checks.items():
         if (chk.checksum != "none") != (chk.checksum_signal is not None):
             raise ConfigError(file, f"checks.{name}.checksum_signal",

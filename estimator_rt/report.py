@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import LogError
 from .outputs import Out
 
 WHEELS = ("fl", "fr", "rl", "rr")
@@ -58,6 +59,40 @@ def align(estimates: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> Ali
     est = {k: v[inside] for k, v in estimates.items()}
     tru = {k: np.interp(t, t_t, v) for k, v in truth.items()}
     return Aligned(t, est, tru)
+
+
+#: What ``evaluate`` and its plot read of each file with no fallback; a CSV from before the
+#: availability state and the lower bounds (``mu_state_*``, ``mu_lower_*``) still evaluates.
+ESTIMATE_COLUMNS = ("t_s", "beta", "sigma_beta", "sideslip_valid", "input_valid") + tuple(
+    f"{c}_{w}" for c in ("mu", "mu_conf") for w in WHEELS)
+TRUTH_COLUMNS = ("t_s", "beta_rad") + tuple(f"mu_max_{w}" for w in WHEELS)
+
+
+def load_aligned(estimates_path: str | Path, truth_path: str | Path) -> Aligned:
+    """``align`` of two CSV files (``offline`` estimates, ``simulate`` truth).
+
+    Raises
+    ------
+    LogError
+        Naming the file, when it cannot be read, lacks a column the evaluation reads, or its
+        t_s is not a time base (NaN, out of order).
+    """
+    from .offline import read_csv  # offline imports the numba estimator; the tables need none of it
+
+    data = []
+    for path, columns in ((estimates_path, ESTIMATE_COLUMNS), (truth_path, TRUTH_COLUMNS)):
+        table = read_csv(path)
+        missing = [c for c in columns if c not in table]
+        if missing:
+            raise LogError(f"{path}: missing column(s) {', '.join(missing)}")
+        t = table["t_s"]
+        if not t.size:
+            raise LogError(f"{path}: no rows")
+        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) >= 0)):
+            # np.interp over a truth time base out of order returns numbers, all of them wrong
+            raise LogError(f"{path}: t_s is not finite and non-decreasing")
+        data.append(table)
+    return align(*data)
 
 
 def sideslip_errors(a: Aligned) -> np.ndarray:

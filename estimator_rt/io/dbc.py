@@ -60,9 +60,16 @@ def load_dbc(path: str | Path) -> LoadedDbc:
         try:
             db = cantools.database.load_file(path, database_format="dbc", strict=False)
         except (UnsupportedDatabaseFormatError, ValueError) as exc:
-            raise CodecError(f"{path}: not a valid DBC file: {exc}") from exc
+            raise CodecError(f"{path}: not a valid DBC file: {_short(exc)}") from exc
         log.warning("%s: loaded with strict=False (%s)", path, strict_exc)
         return LoadedDbc(path.name, path, db, False)
+
+
+def _short(exc: Exception) -> str:
+    # cantools quotes the offending line whole: of a binary file, kilobytes of control characters.
+    lines = str(exc).splitlines()
+    text = "".join(c if c.isprintable() else "?" for c in (lines[0] if lines else type(exc).__name__))
+    return text if len(text) <= 160 else text[:160] + "…"
 
 
 def load_dbcs(paths: Sequence[str | Path]) -> tuple[LoadedDbc, ...]:

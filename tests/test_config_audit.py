@@ -1,0 +1,170 @@
+"""Bad config files and CLI arguments: each is one line naming the file (and key), a non-zero exit.
+
+The cases come from an audit that ran every key of config/default.yaml through bad values (NaN,
+inf, wrong types, out of range) and the CLI through bad files; these are the ones that gave a
+traceback, exit 0, or a message without the key or the right file.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimator_rt.cli import main
+from estimator_rt.config import load_config
+from estimator_rt.errors import CodecError, ConfigError
+from estimator_rt.io.dbc import load_dbc
+from estimator_rt.report import ESTIMATE_COLUMNS, TRUTH_COLUMNS
+
+ROOT = Path(__file__).resolve().parent.parent
+DBC = ROOT / "dbc" / "estimator_rt.dbc"
+EVOQUE = (ROOT / "config" / "vehicles" / "evoque.yaml").read_text()
+YAW = "yaw_rate: {message: IMU_Data, signal: YawRate"
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "why"),
+    [
+        ("sideslip:\n  particles: 10\n  particles: 0\n", "sideslip.particles",
+         "given twice, at lines 2 and 3"),
+        ("sideslip: {particles: 5}\nsideslip: {seed: 3}\n", "sideslip", "given twice"),
+        (f"dbc: [{DBC}]\nsignals:\n  {YAW}}}\n  {YAW}, factor: 2}}\n", "signals.yaw_rate", "given twice"),
+        ("vehicle: nope.yaml\n", "vehicle", "no such file"),
+        ("vehicle: .\n", "vehicle", "not a file"),
+        ("vehicle: {a1_m: 3.0}\n", "vehicle.a1_m", "must be below wheelbase_m"),
+        ("vehicle: {roll_stiffness_front_n_m_rad: 1000.0, roll_stiffness_rear_n_m_rad: 1000.0}\n",
+         "vehicle.roll_stiffness_front_n_m_rad", "no roll equilibrium"),
+        ("vehicle: {cg_height_m: 10.0}\n", "vehicle.roll_stiffness_front_n_m_rad", "no roll equilibrium"),
+        ("vehicle: {pacejka_lateral: {a1: -0.001}}\n", "vehicle.pacejka_lateral.a1", "peak friction"),
+        ("sideslip: {seed: 18446744073709551616}\n", "sideslip.seed", "must be ≤"),
+        ("friction: {seed: 100000000000000000000000}\n", "friction.seed", "must be ≤"),
+        (f"dbc: [{DBC}]\nsignals:\n  {YAW}, factor: 0}}\n", "signals.yaw_rate.factor", "must not be 0"),
+        ("sideslip: {baselines: {ukf_alpha: 1.0e-9}}\n", "sideslip.baselines.ukf_alpha", "must be ≥"),
+    ],
+    ids=["dup-key", "dup-section", "dup-signal", "vehicle-missing", "vehicle-dir", "a1-inline",
+         "roll-stiffness", "roll-cg", "pacejka-a1", "seed-2^64", "friction-seed", "factor-0", "ukf-alpha"],
+)
+def test_bad_config_names_key_and_file(tmp_path, text, key, why):
+    path = tmp_path / "c.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert (info.value.key, info.value.file) == (key, str(path))
+    assert why in info.value.why
+
+
+@pytest.mark.parametrize(
+    ("data", "why"),
+    [
+        ("vehicle: {name: Citro\xebn}\n".encode("latin-1"), "not UTF-8 text"),
+        ("sideslip: {particles: 5}\n".encode("utf-16"), "not UTF-8 text"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe", "not UTF-8 text"),
+        (b"sideslip: {particles: [1,\n", "expected the node content"),
+        (b"vehicle: {name: a\x00b}\n", "special characters are not allowed"),
+    ],
+    ids=["latin-1", "utf-16", "binary", "yaml-problem", "nul"],
+)
+def test_unreadable_config_is_a_config_error(tmp_path, data, why):
+    path = tmp_path / "c.yaml"
+    path.write_bytes(data)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert info.value.file == str(path) and why in info.value.why
+
+
+def test_error_in_vehicle_file_names_that_file_and_its_key(tmp_path):
+    car = tmp_path / "car.yaml"
+    car.write_text(EVOQUE.replace("a1_m: 1.365", "a1_m: 2.665"), encoding="utf-8")
+    (tmp_path / "c.yaml").write_text("vehicle: car.yaml\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(tmp_path / "c.yaml")
+    assert (info.value.file, info.value.key) == (str(car), "a1_m")
+
+
+def test_yaml_1_2_exponent_is_a_number(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("loop: {period_s: 4e-3}\nfriction: {force_noise_n: 4E+2}\n")
+    cfg = load_config(path)
+    assert cfg.loop.period_s == 0.004 and cfg.friction.force_noise_n == 400.0
+
+
+def test_merge_key_override_is_not_a_duplicate(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("sideslip: &s {particles: 5, seed: 3}\nfriction: {<<: *s, particles: 7}\n")
+    cfg = load_config(path)
+    assert (cfg.friction.particles, cfg.friction.seed) == (7, 3)
+
+
+def test_binary_dbc_message_is_one_short_line(tmp_path):
+    path = tmp_path / "junk.dbc"
+    path.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(CodecError) as info:
+        load_dbc(path)
+    text = str(info.value)
+    assert str(path) in text and len(text) < len(str(path)) + 250 and text.isprintable()
+
+
+def _csv(path: Path, columns, rows: int = 3) -> Path:
+    t = np.arange(rows) * 0.01
+    table = np.column_stack([t] + [np.zeros(rows)] * (len(columns) - 1))
+    np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="")
+    return path
+
+
+def _cli(capsys, *argv):
+    rc = main(list(argv))
+    err = capsys.readouterr().err
+    return rc, err
+
+
+@pytest.mark.parametrize("drop", ["t_s", "beta_rad", "mu_max_rl"])
+def test_evaluate_names_the_file_missing_a_column(tmp_path, capsys, drop):
+    est = _csv(tmp_path / "est.csv", ESTIMATE_COLUMNS)
+    truth = _csv(tmp_path / "truth.csv", [c for c in TRUTH_COLUMNS if c != drop] + ["x_m"])
+    rc, err = _cli(capsys, "evaluate", "--estimates", str(est), "--truth", str(truth))
+    assert rc == 1 and str(truth) in err and drop in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("t_s", [[0.0, np.nan, 0.02], [0.0, 0.02, 0.01]], ids=["nan", "backwards"])
+def test_evaluate_refuses_a_truth_time_base_that_is_not_one(tmp_path, capsys, t_s):
+    est = _csv(tmp_path / "est.csv", ESTIMATE_COLUMNS)
+    truth = _csv(tmp_path / "truth.csv", TRUTH_COLUMNS)
+    table = np.loadtxt(truth, delimiter=",", skiprows=1)
+    table[:, 0] = t_s
+    np.savetxt(truth, table, delimiter=",", header=",".join(TRUTH_COLUMNS), comments="")
+    rc, err = _cli(capsys, "evaluate", "--estimates", str(est), "--truth", str(truth))
+    assert rc == 1 and str(truth) in err and "t_s is not finite and non-decreasing" in err
+
+
+def test_evaluate_reads_an_estimates_csv_without_state_and_bounds(tmp_path, capsys):
+    est = _csv(tmp_path / "est.csv", ESTIMATE_COLUMNS)
+    truth = _csv(tmp_path / "truth.csv", TRUTH_COLUMNS)
+    assert _cli(capsys, "evaluate", "--estimates", str(est), "--truth", str(truth)) == (0, "")
+
+
+def test_evaluate_estimates_without_outputs(tmp_path, capsys):
+    truth = _csv(tmp_path / "truth.csv", TRUTH_COLUMNS)
+    rc, err = _cli(capsys, "evaluate", "--estimates", str(truth), "--truth", str(truth))
+    assert rc == 1 and "missing column(s)" in err and str(truth) in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["bench", "decode", "--steps", "0"], ["bench", "filters", "--steps", "-5"],
+     ["simulate", "straight", "--out", "x", "--seed", "-1"], ["demo", "--seed", "-2"]],
+    ids=["steps-0", "steps-neg", "seed-neg", "demo-seed-neg"],
+)
+def test_bad_count_argument_is_a_usage_error(capsys, argv):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and "expected an integer ≥" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "bench"])
+def test_out_that_is_a_file_is_one_line(tmp_path, capsys, cmd):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    argv = ["simulate", "straight"] if cmd == "simulate" else ["bench", "decode", "--steps", "10"]
+    rc, err = _cli(capsys, *argv, "--out", str(blocker))
+    assert rc == 1 and str(blocker) in err and len(err.strip().splitlines()) == 1
