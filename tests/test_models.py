@@ -284,6 +284,18 @@ def test_slip_biased_driven_wheels_pull_the_speed_up_only_at_a_slow():
     assert above[1] > 0.9 * 0.05 * u_true
 
 
+def test_without_a_x_the_braked_wheels_are_followed_not_held_against():
+    """a_x invalid (an IMU gap) while every wheel is braked: no integral to prefer to the wheels,
+    so they move u at A_FAST, where A_SLOW would hold u near its value while the car slows."""
+    dt, u_true, u = 0.004, 8.0, 8.0
+    for _ in range(375):  # 1.5 s at −3 m/s², wheels 5 % slow
+        u_true -= 3.0 * dt
+        u, src = ls.speed_update(u, 0.95 * u_true, True, True, math.nan, False, dt, math.nan, False)
+        assert src == ls.SOURCE_WHEELS
+    assert abs(u - 0.95 * u_true) < 0.05
+    assert u_true < 4.0
+
+
 def test_speed_follows_a_x_when_all_wheels_slip_under_braking():
     dt, u_true, u = 0.004, 20.0, 20.0
     for _ in range(500):  # 2 s at −8 m/s², wheels 15 % slow (locked-ish)
