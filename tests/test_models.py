@@ -285,15 +285,15 @@ def test_slip_biased_driven_wheels_pull_the_speed_up_only_at_a_slow():
 
 
 def test_without_a_x_the_braked_wheels_are_followed_not_held_against():
-    """a_x invalid (an IMU gap) while every wheel is braked: no integral to prefer to the wheels,
-    so they move u at A_FAST, where A_SLOW would hold u near its value while the car slows."""
-    dt, u_true, u = 0.004, 8.0, 8.0
-    for _ in range(375):  # 1.5 s at −3 m/s², wheels 5 % slow
-        u_true -= 3.0 * dt
+    """a_x invalid (an IMU gap) in a full stop, every wheel braked: no integral to prefer to the
+    wheels, so they move u through the TAU_S smoothing alone (a lag of u̇ τ), where A_SLOW would
+    hold u near its value and A_FAST trail the car by 7 m/s/s."""
+    dt, u_true, u = 0.004, 14.0, 14.0
+    for _ in range(250):  # 1 s at −9 m/s², wheels 5 % slow
+        u_true -= 9.0 * dt
         u, src = ls.speed_update(u, 0.95 * u_true, True, True, math.nan, False, dt, math.nan, False)
         assert src == ls.SOURCE_WHEELS
-    assert abs(u - 0.95 * u_true) < 0.05
-    assert u_true < 4.0
+    assert abs(u - 0.95 * u_true) < 9.0 * ls.TAU_S + 0.05
 
 
 def test_speed_follows_a_x_when_all_wheels_slip_under_braking():

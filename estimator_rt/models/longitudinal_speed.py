@@ -26,7 +26,8 @@ integral faster than ``A_SLOW`` allows, so u follows the measured a_x instead of
 (``slip_biased``) so that the choice is made once: the fastest braked wheel, bounded down, or the
 slowest driven one when no valid wheel is free, bounded up. The free wheels' mean while driving
 is bounded by ``A_FAST`` both ways, as when coasting. Without a valid a_x there is no integral:
-u would hold while the car brakes, so the wheels then move it at ``A_FAST``, slip or not. An
+u would hold while the car brakes, and a bounded correction would trail a 9 m/s² stop by metres
+per second, so the wheels then move u through the ``TAU_S`` smoothing alone, slip or not. An
 IMU_Data gap of 1.5 s in ABS braking on μ = 0.3 (``braking_mu_step_strong``, seed 3, 2–3.5 s)
 left u 2.1–2.2 m/s above the car from the gap's end until 0.7 s later, and the sideslip output
 valid below its minimum speed; with the wheels followed, u is 0.2 m/s above it at the gap's end
@@ -134,11 +135,13 @@ def _speed_update(u_prev, candidate, lag, braking, slip_biased, u_dot, u_dot_ok,
     if not have_prev:
         return candidate, SOURCE_WHEELS
     e = (candidate + lag - pred) * min(dt / TAU_S, 1.0)
+    if not u_dot_ok:
+        # No a_x, so no integral to trust more than the wheels: they alone move u.
+        return max(pred + e, 0.0), SOURCE_WHEELS
     lo = -A_FAST * dt
     hi = A_FAST * dt
-    if slip_biased and u_dot_ok:
-        # Slip makes a braked wheel slow and a driven wheel fast. Without a_x there is no
-        # integral to trust more than the wheels: holding u would be the worse guess.
+    if slip_biased:
+        # Slip makes a braked wheel slow and a driven wheel fast.
         if braking:
             lo = -A_SLOW * dt
         else:
@@ -174,8 +177,8 @@ def speed_update(u_prev_m_s, candidate_m_s, braking, slip_biased, u_dot_m_s2, u_
     """One step of the speed estimate: returns (u [m/s], source code ``SOURCE_*``).
 
     ``slip_biased``: as returned by ``wheel_candidate`` with the candidate; the wheels then move u
-    at most ``A_SLOW`` down while ``braking``, up otherwise, unless ``u_dot_ok`` is False (no
-    integral to prefer to them). ``lag_m_s``: u − LP(u), how far the
+    at most ``A_SLOW`` down while ``braking``, up otherwise. Without ``u_dot_ok`` (no a_x) the
+    wheels move u unbounded, through ``TAU_S`` alone. ``lag_m_s``: u − LP(u), how far the
     low-passed wheels lag the car.
     """
     return _speed_update(float(u_prev_m_s), float(candidate_m_s), float(lag_m_s), bool(braking),
