@@ -408,10 +408,10 @@ def _check_bus(out: Path, drive: Path, offline: dict, summary: dict, period_s: f
     assert all(h["BusErrors"] == 0 and h["BusFault"] == 0 for h in health), "bus errors or faults"
     input_ids = {m.arbitration_id for m in played}
     on_inputs = sum(not m.is_extended_id and m.arbitration_id in input_ids for m in injected)
-    stopped = re.search(r"stopped: .*frames (\d+) \((\d+) bad\), bus \w+, (\d+) bus errors, (\d+) unsent",
-                        (out / "run.stderr").read_text())
+    stopped = re.search(r"stopped: .*frames (\d+) \((\d+) bad, (\d+) stale\), bus \w+, (\d+) bus errors, "
+                        r"(\d+) unsent", (out / "run.stderr").read_text())
     assert stopped is not None, "no 'stopped:' summary in the service's log"
-    assert [int(g) for g in stopped.groups()] == [len(played) + on_inputs, on_inputs, 0, 0], stopped.group(0)
+    assert [int(g) for g in stopped.groups()] == [len(played) + on_inputs, on_inputs, 0, 0, 0], stopped.group(0)
 
     # β̂ against the offline run, on the log's clock as the bus shows it: an estimate sent t after
     # the newest drive frame on the bus is at that frame's log time + t, but not past the next
