@@ -411,7 +411,8 @@ def _check_bus(out: Path, drive: Path, offline: dict, summary: dict, period_s: f
     stopped = re.search(r"stopped: .*frames (\d+) \((\d+) bad, (\d+) stale\), bus \w+, (\d+) bus errors, "
                         r"(\d+) unsent", (out / "run.stderr").read_text())
     assert stopped is not None, "no 'stopped:' summary in the service's log"
-    assert [int(g) for g in stopped.groups()] == [len(played) + on_inputs, on_inputs, 0, 0, 0], stopped.group(0)
+    want = [len(played) + on_inputs, on_inputs, 0, 0, 0]  # frames, bad, stale, bus errors, unsent
+    assert [int(g) for g in stopped.groups()] == want, stopped.group(0)
 
     # β̂ against the offline run, on the log's clock as the bus shows it: an estimate sent t after
     # the newest drive frame on the bus is at that frame's log time + t, but not past the next
