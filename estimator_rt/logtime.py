@@ -159,15 +159,9 @@ def screen(frames: Iterable, jump_s: float, report: StampReport) -> Iterator[tup
         if clock is None or t > clock + jump_s:
             held.append((number, msg, t))
             continue
-        if t < clock - jump_s:
-            report.behind += 1
-            report._note_bad(number, t)
-            continue
-        if t < clock:
-            t = clock
-        else:
-            clock = t
-        yield number, msg, t
+        t, clock = _on_clock(number, t, clock, jump_s, report)
+        if t is not None:
+            yield number, msg, t
     report.frames = number
     if len(held) > 1 or (held and clock is None):
         yield from _confirmed(held, jump_s, report)
@@ -181,13 +175,20 @@ def _confirmed(held: list, jump_s: float, report: StampReport) -> Iterator[tuple
     the log clock after them."""
     clock = held[0][2]
     for number, msg, t in held:
-        if t < clock - jump_s:
-            report.behind += 1
-            report._note_bad(number, t)
-            continue
-        if t < clock:
-            t = clock
-        else:
-            clock = t
-        yield number, msg, t
+        t, clock = _on_clock(number, t, clock, jump_s, report)
+        if t is not None:
+            yield number, msg, t
     return clock
+
+
+def _on_clock(number: int, t: float, clock: float, jump_s: float, report: StampReport
+              ) -> tuple[float | None, float]:
+    """(the stamp frame ``number`` counts at, None if it is not used; the log clock after it) for a
+    stamp at most ``jump_s`` ahead of ``clock``: more than ``jump_s`` behind is not used, a little
+    behind counts at the clock's time."""
+    if t < clock - jump_s:
+        report.behind += 1
+        report._note_bad(number, t)
+        return None, clock
+    clock = max(t, clock)
+    return clock, clock

@@ -530,17 +530,23 @@ class FailingEstimator(TimedEstimator):
         super().reset()
 
 
-def test_an_estimator_exception_is_published_invalid_and_the_loop_goes_on(caplog):
-    clock = FakeClock()
-    bus = FakeBus(clock)
+def failing_loop(clock, bus, fail_at):
+    """A warmed-up Loop over ``bus`` whose estimator raises in the ticks ``fail_at``."""
     decoder, encoder = load_codec(CFG)
-    est = FailingEstimator(CFG, decoder, clock, fail_at=(3, 4))
+    est = FailingEstimator(CFG, decoder, clock, fail_at=fail_at)
     link = BusLink(CFG.bus, decoder.can_filters, opener=lambda _c, _f: bus, clock=clock)
     link.open()
     loop = Loop(CFG, est, decoder, encoder, link, clock=clock)
     loop.warm_up()
-    resets_after_warm_up = est.resets
     est.ticks.clear()
+    return loop, est
+
+
+def test_an_estimator_exception_is_published_invalid_and_the_loop_goes_on(caplog):
+    clock = FakeClock()
+    bus = FakeBus(clock)
+    loop, est = failing_loop(clock, bus, (3, 4))
+    resets_after_warm_up = est.resets
     with caplog.at_level(logging.ERROR, logger="estimator_rt"):
         loop.run(max_cycles=10)
     assert loop.cycles == 10 and loop.step_failures == 2
@@ -556,13 +562,7 @@ def test_a_fault_in_the_validity_log_costs_its_lines_not_the_frames(caplog):
     an exception in it is logged once and counted, and every cycle still sends."""
     clock = FakeClock()
     bus = FakeBus(clock)
-    decoder, encoder = load_codec(CFG)
-    est = FailingEstimator(CFG, decoder, clock, fail_at=(3, 6))
-    link = BusLink(CFG.bus, decoder.can_filters, opener=lambda _c, _f: bus, clock=clock)
-    link.open()
-    loop = Loop(CFG, est, decoder, encoder, link, clock=clock)
-    loop.warm_up()
-    est.ticks.clear()
+    loop, _est = failing_loop(clock, bus, (3, 6))
 
     def broken(*_args):
         raise KeyError("injected")
