@@ -150,10 +150,8 @@ S_TDB = 76  #: [N·m] (4) drive torque through the bound force's low-pass
 S_FXB = 80  #: [N] (4) F_x per wheel from eq. (4) on those, NaN when not available
 S_U_LAG = 84  #: [m/s] u through the wheel speeds' low-pass (the instant of the filtered wheels)
 S_MZ = 85  #: [N·m] M_x of all four wheel forces, no dead band (axles' lateral forces); NaN if one is unknown
-S_WR = 86  #: [m/s] (4) newest wheel-speed sample as received (no low-pass)
-S_WR_PREV = 90  #: [m/s] (4) the one before
-S_FXR = 94  #: [N] (4) F_x per wheel from eq. (4) on the samples as received, NaN when not available
-N_ST = 98
+S_FXR = 86  #: [N] (4) F_x per wheel from eq. (4) on the torques as received, NaN when not available
+N_ST = 90
 
 
 @njit(cache=True)
@@ -260,15 +258,12 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                 st[S_W + i] = _lowpass(st[S_W + i], values[s_w], gap, ec[EC_WHEEL_CUTOFF])
                 st[S_WB_PREV + i] = st[S_WB + i]
                 st[S_WB + i] = _lowpass(st[S_WB + i], values[s_w], gap, ec[EC_FORCE_CUTOFF])
-                st[S_WR_PREV + i] = st[S_WR + i]
             else:
                 st[S_W_PREV + i] = values[s_w]
                 st[S_W_DT + i] = 0.0
                 st[S_W + i] = values[s_w]
                 st[S_WB_PREV + i] = values[s_w]
                 st[S_WB + i] = values[s_w]
-                st[S_WR_PREV + i] = values[s_w]
-            st[S_WR + i] = values[s_w]
             st[S_W_T + i] = t_rx[s_w]
         s_b = Slot.BRAKE_TORQUE_FL + i
         s_d = Slot.DRIVE_TORQUE_FL + i
@@ -292,9 +287,11 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                               st[S_W_PREV + i] / p[R_S], st[S_W_DT + i], st[S_FZ + i], p)
             fx_b = _wheel_force(st[S_TDB + i], st[S_TBB + i], st[S_WB + i] / p[R_S],
                                 st[S_WB_PREV + i] / p[R_S], st[S_W_DT + i], st[S_FZ + i], p)
-            # Unfiltered, for friction_pf's plausibility test: a low-pass spreads one wrong
-            # sample under the ceiling that the sample itself is far above.
-            fx_r = _wheel_force(drive, values[s_b], st[S_WR + i] / p[R_S], st[S_WR_PREV + i] / p[R_S],
+            # For friction_pf's plausibility test: a low-pass spreads one wrong torque sample
+            # under the ceiling that the sample itself is far above. ω̇ keeps the bound's
+            # low-pass: a difference of raw samples over bunched receive stamps (a stalled
+            # guest) read as tens of kN.
+            fx_r = _wheel_force(drive, values[s_b], st[S_WB + i] / p[R_S], st[S_WB_PREV + i] / p[R_S],
                                 st[S_W_DT + i], st[S_FZ + i], p)
         st[S_FX + i] = fx
         st[S_FXB + i] = fx_b

@@ -125,8 +125,8 @@ def test_bound_force_is_eq4_with_its_own_lowpass(cutoff_hz):
 
 
 def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
-    """The plausibility test's F_x (friction_pf, "Implausible forces") is eq. (4) on the samples as
-    received: a brake step is in it at once and in full, and one wheel-speed sample of 0 at 14 m/s
+    """The plausibility test's F_x (friction_pf, "Implausible forces") is eq. (4) on the torques as
+    received: a brake step is in it at once and in full, and one brake-torque sample of 6000 N·m
     is a force far beyond any tyre's, where F_x and the bound force see a fraction of it. The
     wheel's measurement is then distrusted, its bound not lifted."""
     est = Estimator(CFG, TIMEOUTS, ALL)
@@ -136,8 +136,8 @@ def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
         t = k * 0.004
         _fill(state, t, k)
         state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = 1000.0 if k >= 500 else 0.0
-        if k == 600:  # the next wheel-speed frame (k % 5 == 0) says the front-left wheel stands
-            state.value[Slot.WHEEL_SPEED_FL] = 0.0
+        if k == 600:
+            state.value[Slot.BRAKE_TORQUE_FL] = 6000.0
         est.step(state, t)
         fx.append(est._st[cond.S_FX:cond.S_FX + 4].copy())
         fxb.append(est._st[cond.S_FXB:cond.S_FXB + 4].copy())
@@ -149,7 +149,7 @@ def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
     assert abs(fx[500, 0] - fx[499, 0]) < 0.2 * abs(step)  # 12 %: one 4 ms step of the 5 Hz low-pass
     fz = est.friction.meas[0, fpf.M_FZ]
     assert abs(fxr[600, 0]) > 3 * fz  # μ > 3
-    assert abs(fx[600, 0]) < abs(fxr[600, 0]) / 4 and abs(fxb[600, 0]) < abs(fxr[600, 0]) / 4
+    assert max(abs(fx[600, 0]), abs(fxb[600, 0])) < 0.4 * abs(fxr[600, 0])  # the low-passes: a part
     np.testing.assert_array_equal(est.friction.est[:, fpf.EF_IMPLAUSIBLE], [1, 0, 0, 0])
     assert lower[600] == 0.0 and max(lower[600:]) < max(lower[550:600]) + 0.005  # it settles on
 

@@ -106,16 +106,20 @@ unfiltered force z_r exceeds the most a tyre on the prior's highest μ carries,
 F_z (1 + q (F_z − F_zN)) ``mu_max`` + k σ_F, is distrusted: its measurement is not used (the gate
 is shut, no bound is taken) until ``implausible_hold_time`` has passed since the last implausible
 step, five time constants of the slower of the two force low-passes (0.16 s), by when the fault
-has left both forces. z_r (``M_FX_RAW``) is eq. (4) on the torques and the last two wheel-speed
-samples as received: the low-passes spread one wrong sample over several steps and under the
-ceiling (one frame of 3000 N·m or a wheel speed of 0 lifted μ_lo to 1.11 / 1.14 on μ = 1 through
-z_b), where the sample's own force is far above it, and it shows on the step the sample arrives.
+has left both forces. z_r (``M_FX_RAW``) is eq. (4) on the torques as received, with z_b's ω̇:
+the low-passes spread one wrong torque sample over several steps and under the ceiling (one frame
+of 3000 N·m lifted μ_lo to 1.11 on μ = 1 through z_b), where the sample's own force is far above
+it, and it shows on the step the sample arrives. ω̇ from the raw wheel-speed samples was tried and
+dropped: over receive stamps bunched by a stalled host (one frame in five 9.5 ms late) it read as
+forces beyond the ceiling on ``cornering_braking``, 38 false onsets, where the low-passed ω̇ reads
+none.
 Should a fault still show in z or z_b first, at the onset the held bound and the confidence drop
 to 0 (the wheel says nothing rather than what the fault lifted); ``EF_IMPLAUSIBLE`` counts the
-onsets. On the thirteen simulated manoeuvres the largest force of the three is 0.96 of the
-ceiling, and no wheel was distrusted on them or on 30 more seeded drives, so the outputs are
-bit-identical to those without the test. A wrong sample whose own force stays under the ceiling
-is not caught (README, "Wrong values that pass every check").
+onsets. On the thirteen simulated manoeuvres no wheel was distrusted (the largest sample bound is
+0.96 against μ = 1.2, the largest raw force 0.96 of the ceiling), nor on 30 more seeded drives, so
+the outputs are bit-identical to those without the test. A wrong sample whose own force stays
+under the ceiling is not caught, nor a wheel-speed sample whose ω̇ through the low-pass does (one
+WheelSpeedFL of 0 still lifts μ_lo to 1.14 there; README, "Wrong values that pass every check").
 """
 
 import math
@@ -160,7 +164,7 @@ M_OK = 3  #: 1 when the three above are valid for this wheel
 M_AY = 4  #: [m/s²] g F_y,axle / F_z,axle of the wheel's axle, signed (NaN when invalid; module docstring)
 M_SPEED = 5  #: [m/s] hub speed in the wheel plane, the slip's denominator
 M_FX_BOUND = 6  #: [N] F_x from eq. (4) on the bound force's low-pass (lower bound, step-up test)
-M_FX_RAW = 7  #: [N] F_x from eq. (4) on the samples as received (plausibility only; NaN: none)
+M_FX_RAW = 7  #: [N] F_x from eq. (4) on the torques as received (plausibility only; NaN: none)
 N_M = 8
 
 # Estimate ``est`` (4, N_EF).
