@@ -12,7 +12,8 @@ Each part returns plain numbers that ``estimator-rt bench reliability`` puts in 
   window; the degraded outputs during it and the time after its return until the outputs agree
   with the undisturbed replay again;
 - ``wrong_sample``: the same drive with one sealed, in-range but wrong sample (a torque, the yaw
-  rate, a wheel speed); the lower bounds on μ_max it lifts above the undisturbed replay's;
+  rate, a wheel speed); the lower bounds on μ_max beside the undisturbed replay's, and how long
+  they claim more than the simulator's true μ;
 - ``flood``: the live loop on a ``virtual`` bus while another thread sends ~4000 irrelevant
   frames/s; every cycle must still send.
 """
@@ -344,8 +345,8 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
     mu_true = np.stack([truth[f"mu_max_{w}"] for w in ("fl", "fr", "rl", "rr")], axis=1)
     out: dict = {"sample": f"{signal} = {value:g}"}
     for name, run in (("clean", frames), ("wrong", wrong)):
-        last = []
-        res = replay(run, cfg, on_step=lambda est, _t, last=last: last[:1] or last.append(est))
+        replayed = {}  # the replay's estimator, for its fault counts
+        res = replay(run, cfg, on_step=lambda est, _t, replayed=replayed: replayed.setdefault("est", est))
         after = (res.t_s >= t_wrong) & (res.t_s < t_wrong + span_s)
         o = res.outputs[after]
         mu = mu_true[np.clip(np.searchsorted(t_true, res.t_s[after]), 0, t_true.size - 1)]
@@ -356,7 +357,7 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
         out[f"axle_{name}"] = o[:, MU_LOWER_AXLE].max(axis=0).tolist()
         out[f"false_{name}_s"] = float(false.sum() * cfg.loop.period_s)
         out[f"violations_{name}"] = int(sum(output_violations(row) for row in res.outputs))
-        out[f"faults_{name}"] = fault_counts(last[0])
+        out[f"faults_{name}"] = fault_counts(replayed["est"])
     return out
 
 

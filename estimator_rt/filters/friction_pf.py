@@ -102,7 +102,7 @@ availability state per wheel is
 Implausible forces. A torque or wheel-speed sample that is sealed, in its DBC range and wrong
 (one BrakeTorqueFL frame of 8190 N·m in ``cornering_braking``) gives a force no tyre transmits,
 and the held bound kept it: μ_lo = 3.8 for a second before this test. A wheel whose z, z_b or
-unfiltered force z_r exceeds the most a tyre on the prior's highest μ carries,
+raw-torque force z_r exceeds the most a tyre on the prior's highest μ carries,
 F_z (1 + q (F_z − F_zN)) ``mu_max`` + k σ_F, is distrusted: its measurement is not used (the gate
 is shut, no bound is taken) until ``implausible_hold_time`` has passed since the last implausible
 step, five time constants of the slower of the two force low-passes (0.16 s), by when the fault
@@ -503,7 +503,7 @@ class FrictionPF:
         (``M_AY``; the body's a_y in steady cornering; NaN: invalid), ``speed_m_s``
         the wheels' hub speed (scalar or (4,); inf: δκ = slip_uncertainty) and ``fx_bound_n``
         the force of the lower bound and the step-up test (None: ``fx_n``), ``fx_raw_n`` the
-        unfiltered force of the plausibility test (None: ``fx_n``)."""
+        raw-torque force of the plausibility test (None: ``fx_n``)."""
         self.meas[:, M_FX] = fx_n
         self.meas[:, M_FX_BOUND] = fx_n if fx_bound_n is None else fx_bound_n
         self.meas[:, M_FX_RAW] = fx_n if fx_raw_n is None else fx_raw_n
