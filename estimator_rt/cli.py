@@ -73,6 +73,7 @@ def cmd_offline(args) -> int:
           + (f", {stamps.bad} of them for their timestamps" if stamps.bad else "") + ")"
           + (f", {stamps.gaps} gap(s) in log time, {stamps.gap_skipped_s:.1f} s of it not ticked"
              if stamps.gaps else "")
+          + (f", log clock stepped back {stamps.steps_back} time(s)" if stamps.steps_back else "")
           + f", {wall:.2f} s wall ({span / max(wall, 1e-9):.0f}× real time)")
     return 0
 

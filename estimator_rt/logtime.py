@@ -15,13 +15,21 @@ longer than that is one no input can have spanned without timing out):
   is held for one frame only: an outlier if the next comes back, else it sets the clock. At the
   end of the log, held frames are used if there are two or more of them or nothing was used
   before; a lone one is an outlier: nothing confirms it;
-* a stamp more than ``jump_s`` behind the log clock is not used: time on the tick grid does not
-  run backwards, and a frame that old would land on a tick long after it was sent;
+* a stamp more than ``jump_s`` behind the log clock is held back too, with the frames after it
+  that stay behind, up to ``CONFIRM_FRAMES`` of them. If one comes back within ``jump_s`` of the
+  clock (or ahead of it), the held ones are not used: time on the tick grid does not run
+  backwards, and a frame that old would land on a tick long after it was sent. Once
+  ``CONFIRM_FRAMES`` are held without that, the log's clock stepped back for good (a logger
+  restarted, epoch stamps followed by relative ones): every frame from the first held one on
+  counts at its stamp plus one offset that puts that frame ``restart_s`` after the clock, so the
+  replay sees a gap there and starts afresh, and no frame after the step is lost. Held frames
+  the log ends on are not used (nothing confirms the step);
 * a stamp behind the clock by ``jump_s`` or less (merged logs: a few ms out of order) counts at
   the clock's time, as it always did.
 
 So a log whose stamps never step by more than ``jump_s`` passes unchanged, frame for frame
-(holding frames back delays them, never reorders them).
+(holding frames back delays them, never reorders them), and one whose clock steps back passes
+with the frames after each step moved later by that step's offset, in their order.
 """
 
 from __future__ import annotations
@@ -63,6 +71,14 @@ class StampReport:
         Log time [s] inside those gaps that got no ticks.
     first_gap : tuple (int, float, float) or None
         (frame number after the first gap; the stamps [s] before and after it).
+    steps_back : int
+        Times the log clock stepped back for good; the frames after each count at their stamp
+        plus an offset, summed in ``shift_s``.
+    shift_s : float
+        The offset [s] of the last frames: the sum of the steps' offsets.
+    first_step_back : tuple (int, float, float) or None
+        (frame number of the first frame after the first step; the log clock [s] before it and
+        that frame's stamp [s]).
     """
 
     frames: int = 0
@@ -74,6 +90,9 @@ class StampReport:
     gaps: int = 0
     gap_skipped_s: float = 0.0
     first_gap: tuple[int, float, float] | None = None
+    steps_back: int = 0
+    shift_s: float = 0.0
+    first_step_back: tuple[int, float, float] | None = None
 
     @property
     def bad(self) -> int:
@@ -104,6 +123,12 @@ class StampReport:
                 (self.behind, f"more than {jump_s:g} s behind the log clock")) if n)
             lines.append(f"{self.bad} frame(s) not used for their timestamps ({kinds}); the first: "
                          f"frame {number}, stamp {stamp!r}")
+        if self.steps_back:
+            number, before, after = self.first_step_back
+            lines.append(f"log clock stepped back {self.steps_back} time(s) by more than {jump_s:g} s, "
+                         f"for good: the frames after each are replayed after a gap, on the log "
+                         f"clock, {self.shift_s:+.6f} s from their stamps in the end; the first: frame "
+                         f"{number}, stamp {after!r} after {before!r}")
         if self.gaps:
             number, before, after = self.first_gap
             lines.append(f"{self.gaps} gap(s) in log time longer than {gap_s:g} s, ticked through for "
@@ -112,7 +137,8 @@ class StampReport:
         return lines
 
 
-def screen(frames: Iterable, jump_s: float, report: StampReport) -> Iterator[tuple[int, object, float]]:
+def screen(frames: Iterable, jump_s: float, report: StampReport, restart_s: float
+           ) -> Iterator[tuple[int, object, float]]:
     """The frames to use, with the time each counts at; rules in the module docstring.
 
     Parameters
@@ -123,29 +149,53 @@ def screen(frames: Iterable, jump_s: float, report: StampReport) -> Iterator[tup
         The largest step [s] in log time taken at face value, > 0.
     report : StampReport
         Counts what is not used; ``report.frames`` is the number read once the iterator ends.
+    restart_s : float
+        Where the first frame after a step back counts [s after the log clock]: longer than the
+        silence after which the replay starts afresh.
 
     Yields
     ------
     (int, frame, float)
         Frame number (1-based, file order), the frame, its time [s]: non-decreasing.
     """
-    held: list = []  # (number, frame, stamp) from the first one that jumped ahead, unconfirmed
-    clock = None  # the newest stamp used [s]
+    held: list = []  # (number, frame, time) from the first one that jumped ahead, unconfirmed
+    back: list = []  # the same from the first one far behind the clock, unconfirmed
+    clock = None  # the newest time used [s]
+    offset = 0.0  # [s] added to every stamp since the last step back
     number = 0
     for number, msg in enumerate(frames, 1):
-        t = msg.timestamp
+        t = msg.timestamp + offset
         if not -MAX_STAMP_S <= t <= MAX_STAMP_S:  # one test on the clean path; nan fails it too
             if math.isfinite(t):
                 report.out_of_range += 1
             else:
                 report.nonfinite += 1
-            report._note_bad(number, t)
+            report._note_bad(number, msg.timestamp)
             continue
+        if back:
+            if t < clock - jump_s:
+                back.append((number, msg, t))
+                if len(back) < CONFIRM_FRAMES:
+                    continue
+                shift = clock + restart_s - back[0][2]
+                if clock + restart_s <= MAX_STAMP_S:
+                    offset += shift
+                    report.steps_back += 1
+                    report.shift_s = offset
+                    if report.first_step_back is None:
+                        report.first_step_back = (back[0][0], clock, back[0][1].timestamp)
+                    clock = yield from _confirmed([(n, m, bt + shift) for n, m, bt in back], jump_s, report)
+                else:
+                    _not_used_behind(back, report)
+                back = []
+                continue
+            _not_used_behind(back, report)
+            back = []
         if held:
             if t < held[0][2] - jump_s:
-                for h_number, _, h_t in held:
+                for h_number, h_msg, _ in held:
                     report.outliers += 1
-                    report._note_bad(h_number, h_t)
+                    report._note_bad(h_number, h_msg.timestamp)
             elif clock is None:
                 clock = yield from _confirmed(held, jump_s, report)
             else:
@@ -159,15 +209,25 @@ def screen(frames: Iterable, jump_s: float, report: StampReport) -> Iterator[tup
         if clock is None or t > clock + jump_s:
             held.append((number, msg, t))
             continue
-        t, clock = _on_clock(number, t, clock, jump_s, report)
+        if t < clock - jump_s:
+            back.append((number, msg, t))
+            continue
+        t, clock = _on_clock(number, msg, t, clock, jump_s, report)
         if t is not None:
             yield number, msg, t
     report.frames = number
+    _not_used_behind(back, report)
     if len(held) > 1 or (held and clock is None):
         yield from _confirmed(held, jump_s, report)
     elif held:
         report.outliers += 1
-        report._note_bad(held[0][0], held[0][2])
+        report._note_bad(held[0][0], held[0][1].timestamp)
+
+
+def _not_used_behind(back: list, report: StampReport) -> None:
+    for number, msg, _ in back:
+        report.behind += 1
+        report._note_bad(number, msg.timestamp)
 
 
 def _confirmed(held: list, jump_s: float, report: StampReport) -> Iterator[tuple[int, object, float]]:
@@ -175,20 +235,20 @@ def _confirmed(held: list, jump_s: float, report: StampReport) -> Iterator[tuple
     the log clock after them."""
     clock = held[0][2]
     for number, msg, t in held:
-        t, clock = _on_clock(number, t, clock, jump_s, report)
+        t, clock = _on_clock(number, msg, t, clock, jump_s, report)
         if t is not None:
             yield number, msg, t
     return clock
 
 
-def _on_clock(number: int, t: float, clock: float, jump_s: float, report: StampReport
+def _on_clock(number: int, msg, t: float, clock: float, jump_s: float, report: StampReport
               ) -> tuple[float | None, float]:
-    """(the stamp frame ``number`` counts at, None if it is not used; the log clock after it) for a
-    stamp at most ``jump_s`` ahead of ``clock``: more than ``jump_s`` behind is not used, a little
-    behind counts at the clock's time."""
+    """(the time frame ``number`` (``msg``, at time ``t``) counts at, None if it is not used; the
+    log clock after it) for a time at most ``jump_s`` ahead of ``clock``: more than ``jump_s``
+    behind is not used, a little behind counts at the clock's time."""
     if t < clock - jump_s:
         report.behind += 1
-        report._note_bad(number, t)
+        report._note_bad(number, msg.timestamp)
         return None, clock
     clock = max(t, clock)
     return clock, clock

@@ -182,7 +182,9 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
 
     Frames with unusable stamps are not used (``logtime.screen``). Where the log falls silent for
     longer than ``gap_horizon_s``, ticks run on for that long, then skip to the next frame, where
-    the replay starts afresh as at the log's start (``GAP_TICKED_S``); each kind of trouble is one
+    the replay starts afresh as at the log's start (``GAP_TICKED_S``); where its clock steps back
+    for good, the screen moves the frames after the step to just past such a silence, and the
+    replay starts afresh there too; each kind of trouble is one
     warning on the ``estimator_rt.offline`` logger and counted in ``OfflineResult.stamps``.
 
     ``on_step(estimator, t_tick)``, when given, is called after every step (to read the filters'
@@ -228,7 +230,7 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
         k_next = k
 
     last_t = None
-    for number, msg, t in screen(frames, jump_s, report):
+    for number, msg, t in screen(frames, jump_s, report, gap_s + period):
         if t_first is None:
             t_first = t
         if last_t is not None and t - last_t > gap_s:

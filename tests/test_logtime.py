@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from estimator_rt.logtime import CONFIRM_FRAMES, MAX_STAMP_S, StampReport, screen
 
 JUMP = 0.1
+RESTART = 1.1
 
 
 def frames(*stamps):
@@ -18,7 +19,7 @@ def frames(*stamps):
 
 def used(stamps, jump_s=JUMP):
     report = StampReport()
-    out = [(number, msg.i, t) for number, msg, t in screen(frames(*stamps), jump_s, report)]
+    out = [(number, msg.i, t) for number, msg, t in screen(frames(*stamps), jump_s, report, RESTART)]
     return out, report
 
 
@@ -106,6 +107,38 @@ def test_a_stamp_far_behind_the_clock_is_not_used():
     assert report.behind == 2 and report.first_bad == (3, 9.8)
 
 
+def test_a_clock_stepping_back_for_good_keeps_every_frame_after_the_step():
+    """Epoch stamps followed by relative ones: before, every frame after the step was dropped."""
+    after = [0.5 + 0.004 * i for i in range(CONFIRM_FRAMES + 3)]
+    out, report = used([10.0, 10.004, *after])
+    assert [n for n, _, _ in out] == list(range(1, len(after) + 3))
+    shift = 10.004 + RESTART - 0.5
+    assert [t for _, _, t in out][2:] == [t + shift for t in after]
+    assert report.bad == 0 and report.steps_back == 1 and report.shift_s == shift
+    assert report.first_step_back == (3, 10.004, 0.5)
+    # a second step back adds its offset to the first one's
+    again = [0.1 + 0.004 * i for i in range(CONFIRM_FRAMES)]
+    out, report = used([10.0, 10.004, *after, *again])
+    assert report.bad == 0 and report.steps_back == 2 and len(out) == len(after) + len(again) + 2
+    assert out[-len(again)][2] == pytest.approx(out[-len(again) - 1][2] + RESTART)
+
+
+def test_frames_behind_that_the_log_comes_back_from_or_ends_on_are_not_used():
+    behind = [0.5 + 0.004 * i for i in range(CONFIRM_FRAMES - 1)]
+    out, report = used([10.0, 10.004, *behind, 10.008])
+    assert [t for _, _, t in out] == [10.0, 10.004, 10.008]
+    assert report.behind == len(behind) and report.steps_back == 0 and report.first_bad == (3, 0.5)
+    out, report = used([10.0, 10.004, *behind])
+    assert len(out) == 2 and report.behind == len(behind) and report.steps_back == 0
+
+
+def test_frames_coming_back_from_a_long_burst_ahead_are_a_step_back():
+    ahead = [102.0 + 0.001 * i for i in range(CONFIRM_FRAMES)]
+    back = [2.012 + 0.004 * i for i in range(CONFIRM_FRAMES)]
+    out, report = used([2.0, 2.004, *ahead, *back])
+    assert len(out) == 2 + len(ahead) + len(back) and report.bad == 0 and report.steps_back == 1
+
+
 def test_the_last_frame_jumping_alone_is_an_outlier_but_a_lone_frame_is_used():
     out, report = used([1.0, 1.004, 50.0])
     assert [t for _, _, t in out] == [1.0, 1.004] and report.outliers == 1
@@ -128,6 +161,10 @@ def test_warnings_name_counts_and_the_first_place():
     assert len(lines) == 2
     assert "3 frame(s)" in lines[0] and "frame 151" in lines[0] and "inf" in lines[0]
     assert "1 gap(s)" in lines[1] and "frame 152" in lines[1] and "99999.000 s without ticks" in lines[1]
+    report = StampReport(frames=40, steps_back=1, shift_s=11.5, first_step_back=(3, 10.004, 0.5))
+    (line,) = report.warnings(JUMP, 1.0)
+    assert "stepped back 1 time(s)" in line and "+11.500000 s" in line
+    assert "frame 3, stamp 0.5 after 10.004" in line
     assert StampReport(frames=10).warnings(JUMP, 1.0) == []
 
 

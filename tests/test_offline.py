@@ -263,6 +263,31 @@ def test_a_gap_in_log_time_is_ticked_through_for_a_second_then_skipped(two_secon
     assert "1 gap(s) in log time longer than 1 s" in caplog.text
 
 
+def test_a_log_clock_stepping_back_for_good_loses_no_frame(drive, caplog):
+    """Epoch stamps, then relative ones (a logger restarted): before, every frame after the step
+    was dropped as behind the log clock. Now the rest replays as a log of its own would."""
+    frames = list(read_log(drive.log_path))
+    frames = [m for m in frames if m.timestamp < frames[0].timestamp + 4.0]
+    k = next(i for i, m in enumerate(frames) if m.timestamp >= frames[0].timestamp + 2.0)
+    moved = _restamped(frames, {i: frames[i].timestamp + 1.7e9 for i in range(k)})
+    res = replay(moved, CFG)
+    tail = replay(frames[k:], CFG)
+    s = res.stamps
+    assert res.frames_rejected == 0 and s.bad == 0 and s.steps_back == 1 and s.gaps == 1
+    assert s.first_step_back == (k + 1, moved[k - 1].timestamp, frames[k].timestamp)
+    # after the step: started afresh, as many ticks as the rest on its own, the same estimates
+    # but for the tick grid's phase (the rest's ticks fall up to one period off its own)
+    after = res.outputs[-tail.t_s.size:]
+    assert np.all(res.outputs[-tail.t_s.size - 1, [Out.SIDESLIP_VALID, Out.INPUT_VALID]] == 0)
+    assert res.t_s[-1] - res.t_s[-tail.t_s.size] == pytest.approx(tail.t_s[-1] - tail.t_s[0], abs=1e-6)
+    valid = tail.outputs[:, Out.SIDESLIP_VALID] == 1
+    assert valid.mean() > 0.95 and np.sum((after[:, Out.SIDESLIP_VALID] == 1) != valid) <= 2
+    valid &= after[:, Out.SIDESLIP_VALID] == 1
+    d_beta = np.degrees(after[valid, Out.BETA] - tail.outputs[valid, Out.BETA])
+    assert np.sqrt(np.mean(d_beta ** 2)) < 0.05
+    assert "log clock stepped back 1 time(s)" in caplog.text
+
+
 def test_the_replay_starts_afresh_after_a_gap(two_seconds):
     """The ticks skipped in a gap would have decayed the friction estimates to nothing; without
     the reset, e⁻¹ of the confidence and lower bounds from before came out after the gap."""
