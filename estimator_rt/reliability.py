@@ -56,7 +56,7 @@ def reference_checks(cfg: Config, dbcs: Sequence[LoadedDbc] | None = None) -> di
     A message qualifies when it has an unsigned 8-bit field at bit 0 and a 4-bit one at bit 8
     (``io.e2e``); ``min_interval_s`` is half its DBC cycle time (0 when the DBC gives none).
     """
-    dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc)
+    dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
     checks: dict[str, MessageCheckConfig] = {}
     for scfg in cfg.signals.values():
         _dbc, msg = find_message(dbcs, scfg.message, scfg.dbc)
@@ -122,7 +122,7 @@ class FuzzRig:
     """
 
     def __init__(self, cfg: Config, dbcs: Sequence[LoadedDbc] | None = None):
-        dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc)
+        dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         self.decoder = InputDecoder(cfg, dbcs)
         self.encoder = OutputEncoder(cfg, dbcs)
         self.estimator = Estimator(cfg, self.decoder.timeouts_s, self.decoder.mapped)
@@ -243,7 +243,7 @@ def dropout_recovery(cfg: Config, frames: Sequence[can.Message], message: str, t
     """
     from .offline import replay  # imported late: offline imports the estimator
 
-    dbcs = load_dbcs(cfg.dbc)
+    dbcs = load_dbcs(cfg.dbc, cfg.source)
     fid = find_message(dbcs, message)[1].frame_id
     t0 = frames[0].timestamp
     kept = [m for m in frames
@@ -302,7 +302,7 @@ def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, 
     """``frames`` with the first frame of ``message`` at or after ``t_s`` (log time from start)
     carrying ``signal`` = ``value`` (DBC unit), re-sealed with its own counter; and that frame's
     stamp."""
-    msg = find_message(load_dbcs(cfg.dbc), message)[1]
+    msg = find_message(load_dbcs(cfg.dbc, cfg.source), message)[1]
     sig = msg.get_signal_by_name(signal)
     t0 = frames[0].timestamp
     i = next(i for i, m in enumerate(frames) if m.arbitration_id == msg.frame_id and m.timestamp - t0 >= t_s)
@@ -376,7 +376,7 @@ def flood(cfg: Config, seconds: float, rate_hz: float = 4000.0, channel: str = "
 
     bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel)
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    dbcs = load_dbcs(cfg.dbc)
+    dbcs = load_dbcs(cfg.dbc, cfg.source)
     decoder, encoder = InputDecoder(cfg, dbcs), OutputEncoder(cfg, dbcs)
     est = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
     link = BusLink(bus_cfg, decoder.can_filters)
@@ -436,7 +436,7 @@ def check_cost(cfg: Config, n: int = 20000, runs: int = 7) -> dict:
     check passes and the checked path runs in full. Runs alternate; the minimum of each is kept
     (the least disturbed run on a shared machine).
     """
-    dbcs = load_dbcs(cfg.dbc)
+    dbcs = load_dbcs(cfg.dbc, cfg.source)
     plain = InputDecoder(cfg, dbcs)
     checked = InputDecoder(with_reference_checks(cfg), dbcs)
     msgs = []

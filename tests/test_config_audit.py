@@ -104,6 +104,17 @@ def test_binary_dbc_message_is_one_short_line(tmp_path):
     assert str(path) in text and len(text) < len(str(path)) + 250 and text.isprintable()
 
 
+def test_a_bad_dbc_is_named_with_its_config_file_and_key(tmp_path, capsys):
+    junk = tmp_path / "junk.dbc"
+    junk.write_text("this is not a DBC\n")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"dbc: [{DBC}, {junk}]\n")
+    rc, err = _cli(capsys, "check-config", str(cfg))
+    line = err.strip()
+    assert rc == 2 and len(line.splitlines()) == 1
+    assert line.count(str(cfg)) == 1 and "dbc[1]" in line and str(junk) in line
+
+
 def _csv(path: Path, columns, rows: int = 3) -> Path:
     t = np.arange(rows) * 0.01
     table = np.column_stack([t] + [np.zeros(rows)] * (len(columns) - 1))

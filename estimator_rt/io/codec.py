@@ -142,7 +142,7 @@ class InputDecoder:
 
     def __init__(self, cfg: Config, dbcs: Sequence[LoadedDbc] | None = None):
         self._file = str(cfg.source) if cfg.source is not None else "<config>"
-        self.dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc)
+        self.dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         self.timeouts_s = np.full(N_SLOTS, np.inf)
         self.mapped = np.zeros(N_SLOTS, dtype=bool)
         self._counts = np.zeros(k.N_COUNTERS + N_SLOTS, dtype=np.int64)
@@ -517,7 +517,7 @@ class OutputEncoder:
 
     def __init__(self, cfg: Config, dbcs: Sequence[LoadedDbc] | None = None):
         self._file = str(cfg.source) if cfg.source is not None else "<config>"
-        dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc)
+        dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         plan = (
             ("sideslip_message", cfg.outputs.sideslip_message, _sideslip_sources(cfg)),
             ("friction_message", cfg.outputs.friction_message, _friction_sources()),
@@ -625,6 +625,6 @@ class OutputEncoder:
 
 def load_codec(cfg: Config) -> tuple[InputDecoder, OutputEncoder]:
     """Decoder and encoder of one config, parsing its DBC files once."""
-    dbcs = load_dbcs(cfg.dbc)
+    dbcs = load_dbcs(cfg.dbc, cfg.source)
     return InputDecoder(cfg, dbcs), OutputEncoder(cfg, dbcs)
 

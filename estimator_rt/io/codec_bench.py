@@ -58,7 +58,7 @@ def bench_decode(cfg: Config, n: int = 20000, runs: int = 15) -> dict:
         ``cantools_ns_per_frame`` (medians over runs), their ``_min`` variants, and
         ``speedup`` (cantools median / codec median).
     """
-    dbcs = load_dbcs(cfg.dbc)
+    dbcs = load_dbcs(cfg.dbc, cfg.source)
     dec = InputDecoder(cfg, dbcs)
     frames = _sample_frames(cfg, dbcs)
     seq = [frames[i % len(frames)] for i in range(n)]

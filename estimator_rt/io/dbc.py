@@ -72,9 +72,20 @@ def _short(exc: Exception) -> str:
     return text if len(text) <= 160 else text[:160] + "…"
 
 
-def load_dbcs(paths: Sequence[str | Path]) -> tuple[LoadedDbc, ...]:
-    """Parse every DBC of ``Config.dbc``; two files with one file name are an error."""
-    loaded = tuple(load_dbc(p) for p in paths)
+def load_dbcs(paths: Sequence[str | Path], source: str | Path | None = None) -> tuple[LoadedDbc, ...]:
+    """Parse every DBC of ``Config.dbc``; two files with one file name are an error.
+
+    ``source``, the config file that lists them, is named with the key (``dbc[i]``) of a file
+    that cannot be read or parsed.
+    """
+    loaded = []
+    for i, p in enumerate(paths):
+        try:
+            loaded.append(load_dbc(p))
+        except CodecError as exc:
+            if source is None:
+                raise
+            raise CodecError(f"{source}: dbc[{i}]: {exc}") from exc
     names = [d.name for d in loaded]
     for n in set(names):
         if names.count(n) > 1:
