@@ -21,7 +21,9 @@ two sides of the wheel equilibrium (torque now, speed filtered) do not drift apa
 The friction filter's lower bound and its test of a held μ̂ against the force get a second F_x
 from the same equilibrium with its own low-pass on speed and torques,
 ``friction.bound_force_cutoff_hz``: they compare the force with μ̂ F_z and never with the slip,
-so they need not share the slip's filter and its lag.
+so they need not share the slip's filter and its lag. The friction filter's plausibility test
+gets a third, on the samples as received (``_sample_force``): a low-pass spreads one wrong sample
+under the ceiling that the sample's own force is far above.
 
 Validity. Slot s is valid when it is mapped, finite, inside its plausible range (``SLOT_LIMITS``)
 and younger than its timeout; bit s of ``INPUT_VALID`` says so. A slot that the signal map does
@@ -45,7 +47,7 @@ from .models.longitudinal_speed import (
     _speed_update,
     _wheel_candidate,
 )
-from .models.params import A1, A2, FZ1_0, FZ2_0, PITCH_GRADIENT, R_S, STEERING_RATIO, TRACK_F, TRACK_R
+from .models.params import A1, A2, FZ1_0, FZ2_0, I_W, PITCH_GRADIENT, R_S, STEERING_RATIO, TRACK_F, TRACK_R
 from .models.pitch import _ax_star, _pitch_corrected_ax
 from .models.roll import _ay_star, _body_mode_step, _roll_corrected_ay, _roll_gain_measured
 from .models.single_track import _track_yaw_moment
@@ -99,7 +101,9 @@ EC_FORCE_CUTOFF = 17  #: [Hz] low-pass of the bound force's wheel speed and torq
 EC_MU_FLOOR_MARGIN = 18  #: [-] sideslip μ ≥ this × the μ the measured forces need, 0: no floor
 EC_MZ_DEADBAND = 19  #: [N·m] shrinkage of the left / right F_x yaw moment; < 0: the moment is off
 EC_MU_SPLIT_MARGIN = 20  #: [-] a wheel's μ_lo or |F_x|/F_z this far above its neighbour's μ̂: a μ-split
-N_EC = 21
+EC_WS_NOISE = 21  #: [m/s] stated wheel-speed noise, 1σ per sample
+EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of samples is taken to span
+N_EC = 23
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -110,6 +114,9 @@ DRIVE_ON_N_M = 20.0
 DT_MAX_PERIODS = 25
 #: Longest gap between two wheel-speed samples still used for ω̇ [s] (10 frames at 20 ms).
 OMEGA_DOT_MAX_GAP_S = 0.2
+#: The raw-sample force of the plausibility test is shrunk by this many σ of what the noise of
+#: two wheel-speed samples makes of it (``_sample_force``).
+SAMPLE_FORCE_SIGMAS = 6.0
 
 # Estimator state ``st``.
 S_T_PREV = 0  #: [s] time of the previous step (NaN before the first)
@@ -150,8 +157,10 @@ S_TDB = 76  #: [N·m] (4) drive torque through the bound force's low-pass
 S_FXB = 80  #: [N] (4) F_x per wheel from eq. (4) on those, NaN when not available
 S_U_LAG = 84  #: [m/s] u through the wheel speeds' low-pass (the instant of the filtered wheels)
 S_MZ = 85  #: [N·m] M_x of all four wheel forces, no dead band (axles' lateral forces); NaN if one is unknown
-S_FXR = 86  #: [N] (4) F_x per wheel from eq. (4) on the torques as received, NaN when not available
-N_ST = 90
+S_FXR = 86  #: [N] (4) plausibility force per wheel (``_sample_force``), NaN when not available
+S_WR = 90  #: [m/s] (4) newest wheel-speed sample as received
+S_WR_PREV = 94  #: [m/s] (4) the one before
+N_ST = 98
 
 
 @njit(cache=True)
@@ -187,6 +196,25 @@ def _filtered(st, k_value, k_seen, x, ok, dt, cutoff):
     if ok:
         st[k_value] = _lowpass(st[k_value], x, dt, cutoff) if st[k_seen] > 0.5 else x
         st[k_seen] = 1.0
+
+
+@njit(cache=True)
+def _sample_force(drive, brake, st, i, ec, p):
+    """Wheel ``i``'s force [N] for friction_pf's plausibility test: of eq. (4) on the torques as
+    received with the bound's low-passed ω̇, and eq. (4) on torques and wheel-speed samples as
+    received, shrunk by SAMPLE_FORCE_SIGMAS σ of its wheel-speed noise, the larger.
+
+    The low-passes spread one wrong sample under the ceiling that the sample itself is far above.
+    The sample pair is taken to span at least one message cycle: receive stamps bunched by a
+    stalled host (one frame in five 9.5 ms late) would otherwise read as tens of kN."""
+    r = p[R_S]
+    fz = st[S_FZ + i]
+    f_torque = _wheel_force(drive, brake, st[S_WB + i] / r, st[S_WB_PREV + i] / r, st[S_W_DT + i], fz, p)
+    dt = max(st[S_W_DT + i], ec[EC_WS_PERIOD])
+    f_samples = _wheel_force(drive, brake, st[S_WR + i] / r, st[S_WR_PREV + i] / r, dt, fz, p)
+    noise = SAMPLE_FORCE_SIGMAS * math.sqrt(2.0) * ec[EC_WS_NOISE] * p[I_W] / (r * r * dt)
+    shrunk = math.copysign(max(abs(f_samples) - noise, 0.0), f_samples)
+    return shrunk if abs(shrunk) > abs(f_torque) else f_torque
 
 
 @njit(cache=True)
@@ -258,12 +286,16 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                 st[S_W + i] = _lowpass(st[S_W + i], values[s_w], gap, ec[EC_WHEEL_CUTOFF])
                 st[S_WB_PREV + i] = st[S_WB + i]
                 st[S_WB + i] = _lowpass(st[S_WB + i], values[s_w], gap, ec[EC_FORCE_CUTOFF])
+                st[S_WR_PREV + i] = st[S_WR + i]
+                st[S_WR + i] = values[s_w]
             else:
                 st[S_W_PREV + i] = values[s_w]
                 st[S_W_DT + i] = 0.0
                 st[S_W + i] = values[s_w]
                 st[S_WB_PREV + i] = values[s_w]
                 st[S_WB + i] = values[s_w]
+                st[S_WR_PREV + i] = values[s_w]
+                st[S_WR + i] = values[s_w]
             st[S_W_T + i] = t_rx[s_w]
         s_b = Slot.BRAKE_TORQUE_FL + i
         s_d = Slot.DRIVE_TORQUE_FL + i
@@ -287,12 +319,7 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
                               st[S_W_PREV + i] / p[R_S], st[S_W_DT + i], st[S_FZ + i], p)
             fx_b = _wheel_force(st[S_TDB + i], st[S_TBB + i], st[S_WB + i] / p[R_S],
                                 st[S_WB_PREV + i] / p[R_S], st[S_W_DT + i], st[S_FZ + i], p)
-            # For friction_pf's plausibility test: a low-pass spreads one wrong torque sample
-            # under the ceiling that the sample itself is far above. ω̇ keeps the bound's
-            # low-pass: a difference of raw samples over bunched receive stamps (a stalled
-            # guest) read as tens of kN.
-            fx_r = _wheel_force(drive, values[s_b], st[S_WB + i] / p[R_S], st[S_WB_PREV + i] / p[R_S],
-                                st[S_W_DT + i], st[S_FZ + i], p)
+            fx_r = _sample_force(drive, values[s_b], st, i, ec, p)
         st[S_FX + i] = fx
         st[S_FXB + i] = fx_b
         st[S_FXR + i] = fx_r
@@ -445,6 +472,8 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     # Likewise the yaw moment of unequal left / right F_x: the paper's eq. (1b) has none.
     ec[EC_MZ_DEADBAND] = cfg.sideslip.track_moment_deadband_n_m if cfg.sideslip.model == "peaked" else -1.0
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
+    ec[EC_WS_NOISE] = cfg.friction.wheel_speed_noise_m_s
+    ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
     return ec
 
 

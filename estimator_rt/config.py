@@ -408,6 +408,13 @@ class FrictionConfig:
     lateral_accel_noise_m_s2: float = field(default=0.0173, metadata=_range(0.0, None))
     yaw_rate_noise_rad_s: float = field(default=0.0173, metadata=_range(0.0, None))
     imu_period_s: float = field(default=0.01, metadata=_positive())
+    #: Stated wheel-speed noise (1σ per wheel, white) and the wheel-speed message's cycle [s],
+    #: behind the plausibility test of each wheel-speed sample against its torques
+    #: (``conditioning``, ``filters.friction_pf`` "Implausible forces"): sideslip-kalman-thesis
+    #: §6.2, σ² = 0.017 (m/s)² on the mean of four wheels, so 4 × 0.017 on one (as the
+    #: simulator); the reference DBC's WheelSpeeds cycle, 10 ms.
+    wheel_speed_noise_m_s: float = field(default=0.26, metadata=_range(0.0, None))
+    wheel_speed_period_s: float = field(default=0.01, metadata=_positive())
     #: Low-pass [Hz] of the ṙ that moves J_z ṙ / l between the axles in the axle lower bound's
     #: split of m a_y*; 0: the steady-state split (ṙ = 0).
     axle_bound_yaw_accel_cutoff_hz: float = field(default=5.0, metadata=_range(0.0, None))

@@ -294,7 +294,8 @@ WRONG_SAMPLE_T_S = 1.3
 #: Wrong samples that pass every check (sealed, counter running, inside the DBC range), each one
 #: frame of (message, signal, value in the DBC's unit) during the braking drive's high-μ phase.
 WRONG_SAMPLES = (("BrakeTorques", "BrakeTorqueFL", 8190.0), ("BrakeTorques", "BrakeTorqueFL", 3000.0),
-                 ("IMU_Data", "YawRate", 150.0), ("WheelSpeeds", "WheelSpeedFL", 0.0))
+                 ("IMU_Data", "YawRate", 150.0), ("WheelSpeeds", "WheelSpeedFL", 0.0),
+                 ("WheelSpeeds", "WheelSpeedRL", 20.0))
 
 
 def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, signal: str, value: float,

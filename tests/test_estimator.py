@@ -154,6 +154,44 @@ def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
     assert lower[600] == 0.0 and max(lower[600:]) < max(lower[550:600]) + 0.005  # it settles on
 
 
+def test_a_wheel_speed_sample_of_zero_is_a_force_no_tyre_transmits():
+    """One WheelSpeedFL frame of 0 while braking: through the low-passes its ω̇ stays under the
+    plausibility ceiling (it lifted μ_lo to 1.14 on μ = 1 in ``cornering_braking``); on the raw
+    samples it is tens of kN, so the wheel is distrusted and its bound not lifted."""
+    est = Estimator(CFG, TIMEOUTS, ALL)
+    state = InputState()
+    fxr, lower = [], []
+    for k in range(700):
+        t = k * 0.004
+        _fill(state, t, k)
+        state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = 1000.0 if k >= 500 else 0.0
+        if k == 600:
+            state.value[Slot.WHEEL_SPEED_FL] = 0.0
+        est.step(state, t)
+        fxr.append(est._st[cond.S_FXR])
+        lower.append(est.out[Out.MU_LOWER_FL])
+    fz = est.friction.meas[0, fpf.M_FZ]
+    assert abs(fxr[600]) > 2 * fz
+    np.testing.assert_array_equal(est.friction.est[:, fpf.EF_IMPLAUSIBLE], [1, 0, 0, 0])
+    assert max(lower[600:]) < max(lower[550:600]) + 0.005
+
+
+def test_bunched_wheel_speed_stamps_are_no_wheel_acceleration():
+    """Two samples received 0.5 ms apart (the first one 9.5 ms late, as a stalled host delivers
+    them) span a message cycle on the wheel: their force is the one of a 10 ms step."""
+    ec = cond.estimator_constants(CFG)
+    st = cond.new_state()
+    st[cond.S_FZ] = 5000.0
+    st[cond.S_WB] = st[cond.S_WB_PREV] = 19.5
+    st[cond.S_WR_PREV], st[cond.S_WR] = 20.0, 19.0  # -100 m/s² over 10 ms: hard braking
+    most = fpf._peak_force(5000.0, CFG.friction.mu_max, PV)
+    for dt in (0.0005, CFG.friction.wheel_speed_period_s):
+        st[cond.S_W_DT] = dt
+        assert abs(cond._sample_force(0.0, 500.0, st, 0, ec, PV)) < most
+    st[cond.S_WR] = 0.0
+    assert abs(cond._sample_force(0.0, 500.0, st, 0, ec, PV)) > 2 * most
+
+
 def test_free_wheels_correct_the_speed_at_full_rate_while_driving():
     """Front-wheel drive: the undriven rear wheels are as trustworthy as when coasting, so a low first
     sample is corrected at ``A_FAST``; with every wheel driven, wheels reading high (slip) may pull u

@@ -111,12 +111,15 @@ def test_each_input_dropout_recovers_within_one_second(braking_frames, message):
 
 
 @pytest.mark.parametrize("message, signal, value", [("BrakeTorques", "BrakeTorqueFL", 8190.0),
-                                                    ("IMU_Data", "YawRate", 150.0)])
+                                                    ("IMU_Data", "YawRate", 150.0),
+                                                    ("WheelSpeeds", "WheelSpeedFL", 0.0),
+                                                    ("WheelSpeeds", "WheelSpeedRL", 20.0)])
 def test_one_wrong_sample_past_every_check_claims_no_more_friction(braking_drive, braking_frames,
                                                                    message, signal, value):
     """A sealed, in-range, wrong sample while braking on μ = 1: before the plausibility tests the
     brake torque lifted the front-left bound to 2.2 and the yaw rate an axle bound to 5.3 on this
-    drive. Now no bound rises past the undisturbed replay's, and no bound claims more than
+    drive, and before the raw-sample force a wheel speed of 0 (FL) or 20 km/h (RL) the wheel's
+    bound to 1.08 / 1.03. Now no bound rises past the undisturbed replay's, and no bound claims more than
     the true μ for longer than it does anyway (the μ step's 0.09 s)."""
     w = rel.wrong_sample(CFG, braking_frames, read_csv(braking_drive.truth_path), message, signal, value,
                          rel.WRONG_SAMPLE_T_S)

@@ -106,20 +106,25 @@ raw-torque force z_r exceeds the most a tyre on the prior's highest μ carries,
 F_z (1 + q (F_z − F_zN)) ``mu_max`` + k σ_F, is distrusted: its measurement is not used (the gate
 is shut, no bound is taken) until ``implausible_hold_time`` has passed since the last implausible
 step, five time constants of the slower of the two force low-passes (0.16 s), by when the fault
-has left both forces. z_r (``M_FX_RAW``) is eq. (4) on the torques as received, with z_b's ω̇:
-the low-passes spread one wrong torque sample over several steps and under the ceiling (one frame
-of 3000 N·m lifted μ_lo to 1.11 on μ = 1 through z_b), where the sample's own force is far above
-it, and it shows on the step the sample arrives. ω̇ from the raw wheel-speed samples was tried and
-dropped: over receive stamps bunched by a stalled host (one frame in five 9.5 ms late) it read as
-forces beyond the ceiling on ``cornering_braking``, 38 false onsets, where the low-passed ω̇ reads
-none.
+has left both forces. z_r (``M_FX_RAW``, ``conditioning._sample_force``) is the larger of two
+forces: eq. (4) on the torques as received with z_b's ω̇, and eq. (4) on the torques and the
+wheel-speed samples as received, shrunk by 6 σ of what the wheel-speed noise
+(``wheel_speed_noise_m_s``) makes of it. The low-passes spread one wrong sample over several steps
+and under the ceiling (one frame of 3000 N·m lifted μ_lo to 1.11 on μ = 1 through z_b, one
+WheelSpeedFL of 0 to 1.14), where the sample's own force is far above it, and it shows on the
+step the sample arrives. The sample pair is taken to span at least one message cycle
+(``wheel_speed_period_s``): over receive stamps bunched by a stalled host (one frame in five
+9.5 ms late) a raw ω̇ over the stamps read as forces beyond the ceiling on ``cornering_braking``,
+38 false onsets. Taken over that cycle, the raw-sample force stays under the ceiling even
+without the shrink on the thirteen simulated manoeuvres (seed 0; closest 0.68 σ below it) and on
+twelve drives with bunched stamps (the four braking drives, seeds 0–2; closest 0.30 σ below).
 Should a fault still show in z or z_b first, at the onset the held bound and the confidence drop
 to 0 (the wheel says nothing rather than what the fault lifted); ``EF_IMPLAUSIBLE`` counts the
 onsets. On the thirteen simulated manoeuvres no wheel was distrusted (the largest sample bound is
-0.96 against μ = 1.2, the largest raw force 0.96 of the ceiling), nor on 30 more seeded drives, so
-the outputs are bit-identical to those without the test. A wrong sample whose own force stays
-under the ceiling is not caught, nor a wheel-speed sample whose ω̇ through the low-pass does (one
-WheelSpeedFL of 0 still lifts μ_lo to 1.14 there; README, "Wrong values that pass every check").
+0.96 against μ = 1.2), nor on 104 drives (the thirteen, seeds 0–3, each also with one wheel-speed
+frame in five 9.5 ms late), so the outputs are bit-identical to those without the test. A wrong
+sample whose own force, less the shrink, stays under the ceiling is not caught (README, "Wrong
+values that pass every check").
 """
 
 import math
