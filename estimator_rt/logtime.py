@@ -6,7 +6,8 @@ through the void, one restamped frame would drag the rest of the drive onto its 
 rules, each for one kind of stamp (``jump_s`` is the longest input timeout: a step in log time
 longer than that is one no input can have spanned without timing out):
 
-* a non-finite stamp (``nan``, ``inf``) is not used, nor one beyond ±``MAX_STAMP_S``;
+* a non-finite stamp (``nan``, ``inf``) is not used, nor one beyond ±``MAX_STAMP_S`` or moved
+  there by a step back's offset (below);
 * a stamp more than ``jump_s`` ahead of the log clock (the newest stamp used so far) is held
   back, and so are the frames after it, up to ``CONFIRM_FRAMES`` of them. If one of them is
   stamped more than ``jump_s`` before the first held one, the held frames jumped alone and are
@@ -16,14 +17,18 @@ longer than that is one no input can have spanned without timing out):
   end of the log, held frames are used if there are two or more of them or nothing was used
   before; a lone one is an outlier: nothing confirms it;
 * a stamp more than ``jump_s`` behind the log clock is held back too, with the frames after it
-  that stay behind, up to ``CONFIRM_FRAMES`` of them. If one comes back within ``jump_s`` of the
-  clock (or ahead of it), the held ones are not used: time on the tick grid does not run
-  backwards, and a frame that old would land on a tick long after it was sent. Once
-  ``CONFIRM_FRAMES`` are held without that, the log's clock stepped back for good (a logger
-  restarted, epoch stamps followed by relative ones): every frame from the first held one on
-  counts at its stamp plus one offset that puts that frame ``restart_s`` after the clock, so the
-  replay sees a gap there and starts afresh, and no frame after the step is lost. Held frames
-  the log ends on are not used (nothing confirms the step);
+  that stay behind at its level (within ``jump_s`` of the newest of them), up to
+  ``CONFIRM_FRAMES`` of them. If one comes back within ``jump_s`` of the clock (or ahead of it),
+  the held ones are not used: time on the tick grid does not run backwards, and a frame that old
+  would land on a tick long after it was sent; if one lies at another level behind the clock,
+  the held ones were strays, not used, and it starts a new hold. Once ``CONFIRM_FRAMES`` frames
+  with usable stamps are held, the log's clock stepped back for good (a logger restarted, epoch
+  stamps followed by relative ones, a clock corrected): every frame from the first held one on
+  counts at its stamp plus one offset, and no frame after the step is lost. A step shorter than
+  ``restart_s`` puts that frame at the clock, so the drive goes on as one stream; a longer one
+  puts it ``restart_s`` after the clock, where the replay sees a silence and starts afresh
+  (``StampReport.restarts``): such a step may be where another log begins. Held frames the log
+  ends on are not used (nothing confirms the step);
 * a stamp behind the clock by ``jump_s`` or less (merged logs: a few ms out of order) counts at
   the clock's time, as it always did.
 
@@ -36,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 #: Frames held after a jump ahead before it is taken as real: a burst restamped together (a
 #: logger's buffer written out with a wrong clock) up to this long is screened out as outliers;
@@ -79,6 +84,9 @@ class StampReport:
     first_step_back : tuple (int, float, float) or None
         (frame number of the first frame after the first step; the log clock [s] before it and
         that frame's stamp [s]).
+    restarts : set of int
+        Numbers of the first frames after the steps back long enough for the replay to start
+        afresh there: it does, but they are no silence in the log and count in no gap.
     """
 
     frames: int = 0
@@ -93,6 +101,7 @@ class StampReport:
     steps_back: int = 0
     shift_s: float = 0.0
     first_step_back: tuple[int, float, float] | None = None
+    restarts: set[int] = field(default_factory=set)
 
     @property
     def bad(self) -> int:
@@ -126,8 +135,9 @@ class StampReport:
         if self.steps_back:
             number, before, after = self.first_step_back
             lines.append(f"log clock stepped back {self.steps_back} time(s) by more than {jump_s:g} s, "
-                         f"for good: the frames after each are replayed after a gap, on the log "
-                         f"clock, {self.shift_s:+.6f} s from their stamps in the end; the first: frame "
+                         f"for good: the frames after each count from the log clock on "
+                         f"({len(self.restarts)} of the steps long enough to start the replay afresh), "
+                         f"{self.shift_s:+.6f} s from their stamps after the last; the first: frame "
                          f"{number}, stamp {after!r} after {before!r}")
         if self.gaps:
             number, before, after = self.first_gap
@@ -150,47 +160,66 @@ def screen(frames: Iterable, jump_s: float, report: StampReport, restart_s: floa
     report : StampReport
         Counts what is not used; ``report.frames`` is the number read once the iterator ends.
     restart_s : float
-        Where the first frame after a step back counts [s after the log clock]: longer than the
-        silence after which the replay starts afresh.
+        A step back at least this long [s] puts its first frame this far after the log clock, so
+        that the replay starts afresh there (longer than the silence after which it does); a
+        shorter one puts it at the clock. Must exceed ``jump_s``.
 
     Yields
     ------
     (int, frame, float)
         Frame number (1-based, file order), the frame, its time [s]: non-decreasing.
     """
+    if not restart_s > jump_s:
+        raise ValueError(f"restart_s ({restart_s!r}) must exceed jump_s ({jump_s!r})")
     held: list = []  # (number, frame, time) from the first one that jumped ahead, unconfirmed
     back: list = []  # the same from the first one far behind the clock, unconfirmed
+    back_clock = 0.0  # the newest time among them [s]
     clock = None  # the newest time used [s]
     offset = 0.0  # [s] added to every stamp since the last step back
     number = 0
     for number, msg in enumerate(frames, 1):
-        t = msg.timestamp + offset
-        if not -MAX_STAMP_S <= t <= MAX_STAMP_S:  # one test on the clean path; nan fails it too
-            if math.isfinite(t):
+        stamp = msg.timestamp
+        t = stamp + offset
+        # One test on the clean path (t is the stamp there); nan fails it too.
+        if not (-MAX_STAMP_S <= t <= MAX_STAMP_S and -MAX_STAMP_S <= stamp <= MAX_STAMP_S):
+            if math.isfinite(stamp):
                 report.out_of_range += 1
             else:
                 report.nonfinite += 1
-            report._note_bad(number, msg.timestamp)
+            report._note_bad(number, stamp)
             continue
         if back:
-            if t < clock - jump_s:
+            if t >= clock - jump_s:  # back on the clock: the held ones were old frames
+                _not_used_behind(back, report)
+                back = []
+            elif not back_clock - jump_s <= t <= back_clock + jump_s:  # another level: those were strays
+                _not_used_behind(back, report)
+                back = [(number, msg, t)]
+                back_clock = t
+                continue
+            else:
                 back.append((number, msg, t))
+                back_clock = max(back_clock, t)
                 if len(back) < CONFIRM_FRAMES:
                     continue
-                shift = clock + restart_s - back[0][2]
-                if clock + restart_s <= MAX_STAMP_S:
-                    offset += shift
-                    report.steps_back += 1
-                    report.shift_s = offset
-                    if report.first_step_back is None:
-                        report.first_step_back = (back[0][0], clock, back[0][1].timestamp)
-                    clock = yield from _confirmed([(n, m, bt + shift) for n, m, bt in back], jump_s, report)
-                else:
+                step = clock - back[0][2]
+                # A step shorter than a restart is a clock correction within one stream: the frames
+                # go on at the clock. A longer one may be another log: the replay starts afresh.
+                shift = step if step < restart_s else step + restart_s
+                if back_clock + shift > MAX_STAMP_S:  # a clock at the year 2286: as before the rule
                     _not_used_behind(back, report)
+                    back = []
+                    continue
+                offset += shift
+                report.steps_back += 1
+                report.shift_s = offset
+                if shift > step:
+                    report.restarts.add(back[0][0])
+                if report.first_step_back is None:
+                    report.first_step_back = (back[0][0], clock, back[0][1].timestamp)
+                clock = yield from _confirmed([(n, m, bt + shift) for n, m, bt in back], jump_s, report)
                 back = []
                 continue
-            _not_used_behind(back, report)
-            back = []
         if held:
             if t < held[0][2] - jump_s:
                 for h_number, h_msg, _ in held:
@@ -210,7 +239,8 @@ def screen(frames: Iterable, jump_s: float, report: StampReport, restart_s: floa
             held.append((number, msg, t))
             continue
         if t < clock - jump_s:
-            back.append((number, msg, t))
+            back = [(number, msg, t)]
+            back_clock = t
             continue
         t, clock = _on_clock(number, msg, t, clock, jump_s, report)
         if t is not None:

@@ -183,8 +183,8 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
     Frames with unusable stamps are not used (``logtime.screen``). Where the log falls silent for
     longer than ``gap_horizon_s``, ticks run on for that long, then skip to the next frame, where
     the replay starts afresh as at the log's start (``GAP_TICKED_S``); where its clock steps back
-    for good, the screen moves the frames after the step to just past such a silence, and the
-    replay starts afresh there too; each kind of trouble is one
+    for good by more than such a silence, the screen moves the frames after the step to just past
+    one, and the replay starts afresh there too; each kind of trouble is one
     warning on the ``estimator_rt.offline`` logger and counted in ``OfflineResult.stamps``.
 
     ``on_step(estimator, t_tick)``, when given, is called after every step (to read the filters'
@@ -237,7 +237,8 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
             tick_until(t, last_t + gap_s)
             skipped_from = t_first + k_next * period
             skip_to(t)
-            report.gap(number, last_t, t, t_first + k_next * period - skipped_from)
+            if number not in report.restarts:
+                report.gap(number, last_t, t, t_first + k_next * period - skipped_from)
             estimator.reset()
             state.reset()
             decoder.reset_checks()

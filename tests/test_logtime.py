@@ -115,12 +115,25 @@ def test_a_clock_stepping_back_for_good_keeps_every_frame_after_the_step():
     shift = 10.004 + RESTART - 0.5
     assert [t for _, _, t in out][2:] == [t + shift for t in after]
     assert report.bad == 0 and report.steps_back == 1 and report.shift_s == shift
-    assert report.first_step_back == (3, 10.004, 0.5)
-    # a second step back adds its offset to the first one's
+    assert report.first_step_back == (3, 10.004, 0.5) and report.restarts == {3}
+    # a second step back, shorter than RESTART, goes on at the clock: one stream, no restart
     again = [0.1 + 0.004 * i for i in range(CONFIRM_FRAMES)]
     out, report = used([10.0, 10.004, *after, *again])
     assert report.bad == 0 and report.steps_back == 2 and len(out) == len(after) + len(again) + 2
-    assert out[-len(again)][2] == pytest.approx(out[-len(again) - 1][2] + RESTART)
+    assert out[-len(again)][2] == out[-len(again) - 1][2] and report.restarts == {3}
+    start = out[-len(again)][2]
+    assert [t for _, _, t in out][-len(again):] == pytest.approx([start + t - 0.1 for t in again])
+
+
+def test_strays_behind_the_clock_do_not_set_a_step_back():
+    """One stray old frame, then the clock's real step back: before the held frames had to agree,
+    the stray set the offset and the real ones were dropped, or a jump went unscreened."""
+    step = [50.0 + 0.004 * i for i in range(CONFIRM_FRAMES + 5)]
+    for stray in (60.0, 40.0):
+        out, report = used([100.0, 100.004, stray, *step])
+        assert len(out) == 2 + len(step) and report.behind == 1 and report.steps_back == 1
+        assert report.first_step_back == (4, 100.004, 50.0)
+        assert [t for _, _, t in out][2:] == pytest.approx([100.004 + RESTART + t - 50.0 for t in step])
 
 
 def test_frames_behind_that_the_log_comes_back_from_or_ends_on_are_not_used():
@@ -130,6 +143,16 @@ def test_frames_behind_that_the_log_comes_back_from_or_ends_on_are_not_used():
     assert report.behind == len(behind) and report.steps_back == 0 and report.first_bad == (3, 0.5)
     out, report = used([10.0, 10.004, *behind])
     assert len(out) == 2 and report.behind == len(behind) and report.steps_back == 0
+
+
+def test_a_step_back_that_would_move_frames_past_max_stamp_does_not():
+    near = MAX_STAMP_S - 0.5
+    step = [1.0 + 0.004 * i for i in range(CONFIRM_FRAMES + 3)]
+    out, report = used([near, near + 0.004, *step])
+    times = [t for _, _, t in out]
+    assert all(abs(t) <= MAX_STAMP_S for t in times) and len(times) + report.bad == report.frames
+    with pytest.raises(ValueError, match="restart_s"):
+        list(screen(frames(1.0), JUMP, StampReport(), JUMP))
 
 
 def test_frames_coming_back_from_a_long_burst_ahead_are_a_step_back():
@@ -177,3 +200,29 @@ def test_any_stamps_give_a_monotonic_clock_and_an_account_of_every_frame(stamps)
     assert times == sorted(times) and all(abs(t) <= MAX_STAMP_S for t in times)
     assert [n for n, _, _ in out] == sorted({n for n, _, _ in out})
     assert len(out) + report.bad == report.frames == len(stamps)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([-3.0, 0.0, 0.3, 5.0, 1.7e9]),
+                          st.integers(CONFIRM_FRAMES + 1, 3 * CONFIRM_FRAMES)), min_size=1, max_size=6),
+       st.lists(st.tuples(st.integers(0, 200), st.sampled_from([math.nan, -50.0, 1e5])), max_size=4))
+def test_a_log_of_clock_segments_loses_none_of_a_confirmed_segment(segments, strays):
+    """Segments longer than CONFIRM_FRAMES of steady 2 ms stamps, each starting at its own base
+    (steps back and ahead), with a few stray stamps: times stay monotonic, every frame is
+    accounted for, and each segment that starts more than 1 s from every stamp before it (a step
+    its frames cannot catch up with) is used whole when no stray is among them."""
+    stamps, spans = [], []
+    for base, n in segments:
+        far = all(abs(base - t) > 1.0 for t in stamps)
+        spans.append((len(stamps), len(stamps) + n, far))
+        stamps += [base + 0.002 * i for i in range(n)]
+    for at, bad in strays:
+        stamps.insert(min(at, len(stamps)), bad)
+    out, report = used(stamps)
+    times = [t for _, _, t in out]
+    assert times == sorted(times) and len(out) + report.bad == report.frames == len(stamps)
+    if not strays:
+        kept = {i for _, i, _ in out}
+        for a, b, far in spans[1:]:
+            if far:
+                assert set(range(a, b)) <= kept

@@ -273,7 +273,8 @@ def test_a_log_clock_stepping_back_for_good_loses_no_frame(drive, caplog):
     res = replay(moved, CFG)
     tail = replay(frames[k:], CFG)
     s = res.stamps
-    assert res.frames_rejected == 0 and s.bad == 0 and s.steps_back == 1 and s.gaps == 1
+    assert res.frames_rejected == 0 and s.bad == 0 and s.steps_back == 1 and s.restarts == {k + 1}
+    assert s.gaps == 0  # started afresh, but there is no silence in the log
     assert s.first_step_back == (k + 1, moved[k - 1].timestamp, frames[k].timestamp)
     # after the step: started afresh, as many ticks as the rest on its own, the same estimates
     # but for the tick grid's phase (the rest's ticks fall up to one period off its own)
@@ -286,6 +287,24 @@ def test_a_log_clock_stepping_back_for_good_loses_no_frame(drive, caplog):
     d_beta = np.degrees(after[valid, Out.BETA] - tail.outputs[valid, Out.BETA])
     assert np.sqrt(np.mean(d_beta ** 2)) < 0.05
     assert "log clock stepped back 1 time(s)" in caplog.text
+
+
+def test_a_short_clock_step_back_goes_on_as_one_stream(drive):
+    """A clock corrected back by 0.25 s mid-drive: before, the 0.25 s of frames stamped behind the
+    clock were dropped (75 here); now they go on at the clock, with no gap and no reset."""
+    frames = list(read_log(drive.log_path))
+    frames = [m for m in frames if m.timestamp < frames[0].timestamp + 4.0]
+    k = next(i for i, m in enumerate(frames) if m.timestamp >= frames[0].timestamp + 2.0)
+    moved = _restamped(frames, {i: frames[i].timestamp - 0.25 for i in range(k, len(frames))})
+    res = replay(moved, CFG)
+    s = res.stamps
+    assert res.frames_rejected == 0 and s.steps_back == 1 and not s.restarts and s.gaps == 0
+    # one stream: the ticks run on without a pause, the sideslip output stays valid throughout
+    assert np.allclose(np.diff(res.t_s), CFG.loop.period_s)
+    span = moved[-1].timestamp + 0.25 - moved[0].timestamp
+    assert res.t_s[-1] - res.t_s[0] == pytest.approx(span, abs=0.005)
+    after = res.t_s > frames[k].timestamp
+    assert np.all(res.outputs[after, Out.SIDESLIP_VALID] == 1)
 
 
 def test_the_replay_starts_afresh_after_a_gap(two_seconds):

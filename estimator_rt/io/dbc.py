@@ -78,20 +78,21 @@ def load_dbcs(paths: Sequence[str | Path], source: str | Path | None = None) -> 
     ``source``, the config file that lists them, is named with the key (``dbc[i]``) of a file
     that cannot be read or parsed.
     """
-    loaded = []
+    loaded: list[LoadedDbc] = []
     for i, p in enumerate(paths):
         try:
             loaded.append(load_dbc(p))
         except CodecError as exc:
-            if source is None:
+            if not source:
                 raise
             raise CodecError(f"{source}: dbc[{i}]: {exc}") from exc
     names = [d.name for d in loaded]
     for n in set(names):
         if names.count(n) > 1:
             same = ", ".join(str(d.path) for d in loaded if d.name == n)
-            raise CodecError(f"two DBC files share the file name {n} ({same}); rename one")
-    return loaded
+            where = f"{source}: dbc: " if source else ""
+            raise CodecError(f"{where}two DBC files share the file name {n} ({same}); rename one")
+    return tuple(loaded)
 
 
 class MessageLookupError(LookupError):
