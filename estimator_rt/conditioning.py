@@ -26,7 +26,9 @@ gets a third, on the samples as received (``_sample_force``): a low-pass spreads
 under the ceiling that the sample's own force is far above.
 
 Validity. Slot s is valid when it is mapped, finite, inside its plausible range (``SLOT_LIMITS``)
-and younger than its timeout; bit s of ``INPUT_VALID`` says so. A slot that the signal map does
+and younger than its timeout, and, for a_x, a_y, r and the steering angle, when its newest sample
+did not step from the last good one faster than the car can (``_step_check``); bit s of
+``INPUT_VALID`` says so. A slot that the signal map does
 not map is not an error when a known default stands in for it: rear-wheel angle δ2 = 0 (a
 front-steered car) and drive torque 0 (a wheel without a drive signal). Invalid values are
 never used: angles and filtered signals hold their last valid value, the filters coast.
@@ -40,6 +42,7 @@ from numba import njit
 from .config import Config
 from .filters import friction_pf as fpf
 from .filters import sideslip_pf as spf
+from .filters.axle_bound import most_yaw_accel
 from .models.longitudinal_speed import (
     SOURCE_REFERENCE,
     SOURCE_WHEELS,
@@ -47,7 +50,19 @@ from .models.longitudinal_speed import (
     _speed_update,
     _wheel_candidate,
 )
-from .models.params import A1, A2, FZ1_0, FZ2_0, I_W, PITCH_GRADIENT, R_S, STEERING_RATIO, TRACK_F, TRACK_R
+from .models.params import (
+    A1,
+    A2,
+    FZ1_0,
+    FZ2_0,
+    I_W,
+    PITCH_GRADIENT,
+    R_S,
+    STEERING_RATIO,
+    TRACK_F,
+    TRACK_R,
+    vehicle_params,
+)
 from .models.pitch import _ax_star, _pitch_corrected_ax
 from .models.roll import _ay_star, _body_mode_step, _roll_corrected_ay, _roll_gain_measured
 from .models.single_track import _track_yaw_moment
@@ -103,7 +118,10 @@ EC_MZ_DEADBAND = 19  #: [N·m] shrinkage of the left / right F_x yaw moment; < 0
 EC_MU_SPLIT_MARGIN = 20  #: [-] a wheel's μ_lo or |F_x|/F_z this far above its neighbour's μ̂: a μ-split
 EC_WS_NOISE = 21  #: [m/s] stated wheel-speed noise, 1σ per sample
 EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of samples is taken to span
-N_EC = 23
+EC_STEP_RATE = 23  #: (4) most rate of change of each of ``STEP_SLOTS`` [SI/s]
+EC_STEP_NOISE = 27  #: (4) stated noise of each, 1σ [SI]
+EC_STEP_CYCLE = 31  #: [s] (4) its message cycle: the least time two of its samples are taken to span
+N_EC = 35
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -117,6 +135,17 @@ OMEGA_DOT_MAX_GAP_S = 0.2
 #: The raw-sample force of the plausibility test is shrunk by this many σ of what the noise of
 #: two wheel-speed samples makes of it (``_sample_force``).
 SAMPLE_FORCE_SIGMAS = 6.0
+#: The slots whose samples are tested for a step faster than the car can make (``_step_check``).
+STEP_SLOTS = (Slot.YAW_RATE, Slot.ACCEL_X, Slot.ACCEL_Y, Slot.STEERING_WHEEL_ANGLE)
+#: Most rate of change of a measured body acceleration [m/s³]: 6× the largest step of the
+#: simulated suite (0.83 m/s² in one 10 ms IMU cycle, ``sine_sweep``), where a hand wheel turns
+#: at up to 800 °/s. A step beyond it is a fault of the sample, or a shock no model here describes.
+JERK_MAX_M_S3 = 500.0
+#: Most hand-wheel rate [rad/s], 2000 °/s: twice what drivers reach in an evasive manoeuvre
+#: (~1000 °/s; the simulated suite's fastest is 800 °/s, ``sine_sweep``).
+STEERING_RATE_MAX_RAD_S = math.radians(2000.0)
+#: A step may exceed the most rate of change by this many σ of the difference of two samples.
+STEP_SIGMAS = 6.0
 
 # Estimator state ``st``.
 S_T_PREV = 0  #: [s] time of the previous step (NaN before the first)
@@ -160,7 +189,13 @@ S_MZ = 85  #: [N·m] M_x of all four wheel forces, no dead band (axles' lateral 
 S_FXR = 86  #: [N] (4) plausibility force per wheel (``_sample_force``), NaN when not available
 S_WR = 90  #: [m/s] (4) newest wheel-speed sample as received
 S_WR_PREV = 94  #: [m/s] (4) the one before
-N_ST = 98
+S_STEP_ACC = 98  #: [SI] (4) last sample of each of ``STEP_SLOTS`` that passed ``_step_check``
+S_STEP_ACC_T = 102  #: [s] (4) its receive time (NaN: none yet)
+S_STEP_RAW = 106  #: [SI] (4) last sample received, passed or not
+S_STEP_RAW_T = 110  #: [s] (4) its receive time
+S_STEP_BAD = 114  #: (4) 1 while the newest sample is the one that failed
+S_STEP_FAULTS = 118  #: number of samples of ``STEP_SLOTS`` that failed
+N_ST = 119
 
 
 @njit(cache=True)
@@ -188,6 +223,44 @@ def _input_validity(values, t_rx, t, inp, valid):
         valid[s] = 1.0 if ok else 0.0
         if ok:
             bits += 2.0**s
+    return bits
+
+
+@njit(cache=True)
+def _step_check(values, t_rx, inp, ec, st, valid, bits):
+    """``valid`` and the INPUT_VALID bitmask ``bits`` with each of ``STEP_SLOTS`` invalid while its
+    newest sample is one that stepped faster than the car can (returned: the new bitmask).
+
+    A new sample passes when it lies within rate · max(Δt, its cycle) + ``STEP_SIGMAS`` √2 σ
+    of the last sample that passed, Δt between their receive times (the cycle guards against
+    stamps bunched by a stalled host), or of the sample before it when that one failed: two
+    samples that agree are a level the car is at, so a level is never refused for good. Without
+    a passed sample in the timeout, any valid sample passes."""
+    for j in range(len(STEP_SLOTS)):
+        s = STEP_SLOTS[j]
+        if valid[s] > 0.5 and t_rx[s] != st[S_STEP_RAW_T + j]:
+            v = values[s]
+            rate = ec[EC_STEP_RATE + j]
+            noise = STEP_SIGMAS * math.sqrt(2.0) * ec[EC_STEP_NOISE + j]
+            cycle = ec[EC_STEP_CYCLE + j]
+            t_acc = st[S_STEP_ACC_T + j]
+            ok = not (t_rx[s] - t_acc <= inp[I_TIMEOUT, s])  # NaN: none yet
+            if not ok:
+                ok = abs(v - st[S_STEP_ACC + j]) <= rate * max(t_rx[s] - t_acc, cycle) + noise
+            if not ok and st[S_STEP_BAD + j] > 0.5:
+                t_raw = st[S_STEP_RAW_T + j]
+                ok = abs(v - st[S_STEP_RAW + j]) <= rate * max(t_rx[s] - t_raw, cycle) + noise
+            st[S_STEP_RAW + j] = v
+            st[S_STEP_RAW_T + j] = t_rx[s]
+            st[S_STEP_BAD + j] = 0.0 if ok else 1.0
+            if ok:
+                st[S_STEP_ACC + j] = v
+                st[S_STEP_ACC_T + j] = t_rx[s]
+            else:
+                st[S_STEP_FAULTS] += 1.0
+        if valid[s] > 0.5 and st[S_STEP_BAD + j] > 0.5:
+            valid[s] = 0.0
+            bits -= 2.0**s
     return bits
 
 
@@ -226,7 +299,8 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
     if math.isfinite(t):
         st[S_T_PREV] = t
     st[S_DT] = dt
-    out[Out.INPUT_VALID] = _input_validity(values, t_rx, t, inp, valid)
+    out[Out.INPUT_VALID] = _step_check(values, t_rx, inp, ec, st, valid,
+                                       _input_validity(values, t_rx, t, inp, valid))
 
     yaw_ok = valid[Slot.YAW_RATE] > 0.5
     ay_ok = valid[Slot.ACCEL_Y] > 0.5
@@ -474,6 +548,15 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
     ec[EC_WS_NOISE] = cfg.friction.wheel_speed_noise_m_s
     ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
+    ec[EC_STEP_RATE:EC_STEP_RATE + 4] = (most_yaw_accel(cfg.friction, vehicle_params(cfg.vehicle)),
+                                         JERK_MAX_M_S3, JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S)
+    # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise. The steering angle's
+    # is far below its rate allowance over one cycle (0.35 rad at 10 ms).
+    ec[EC_STEP_NOISE:EC_STEP_NOISE + 4] = (cfg.friction.yaw_rate_noise_rad_s,
+                                           cfg.friction.lateral_accel_noise_m_s2,
+                                           cfg.friction.lateral_accel_noise_m_s2, 0.0)
+    ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 4] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
+                                           cfg.friction.imu_period_s, cfg.sideslip.steering_period_s)
     return ec
 
 
@@ -487,5 +570,7 @@ def new_state() -> np.ndarray:
     st[S_FX:S_FX + 4] = np.nan
     st[S_FXB:S_FXB + 4] = np.nan
     st[S_FXR:S_FXR + 4] = np.nan
+    st[S_STEP_ACC_T:S_STEP_ACC_T + 4] = np.nan
+    st[S_STEP_RAW_T:S_STEP_RAW_T + 4] = np.nan
     st[S_MZ] = np.nan
     return st

@@ -292,6 +292,9 @@ class SideslipConfig:
     fixed_mu: float = field(default=1.0, metadata=_range(0.05, 2.0))
     #: Below this speed β is undefined and the output is flagged invalid.
     min_speed_m_s: float = field(default=2.0, metadata=_range(0.0, None))
+    #: The steering-angle message's cycle [s] (the reference DBC's SteeringAngle, 10 ms): the
+    #: least time two of its samples are taken to span in the step test (``conditioning._step_check``).
+    steering_period_s: float = field(default=0.01, metadata=_positive())
     #: Spread of the initial particles around (v = 0, r = r_meas), step 1 of §3.
     initial_spread_v_y_m_s: float = field(default=0.1, metadata=_range(0.0, None))
     initial_spread_r_rad_s: float = field(default=0.01, metadata=_range(0.0, None))
@@ -402,9 +405,10 @@ class FrictionConfig:
     #: Cut-off [Hz] of the low-pass on wheel speed and torques of the second F_x that the lower
     #: bound and the test of a held μ̂ against the force use (conditioning.py); 0 disables it.
     bound_force_cutoff_hz: float = field(default=10.0, metadata=_range(0.0, None))
-    #: Stated IMU noise (1σ, white) behind the axle lower bound's σ (``filters.axle_bound``):
-    #: sideslip-kalman-thesis §6.2, σ² = 2.99e-4 for a_y [m/s²] and r [rad/s], sampled every
-    #: ``imu_period_s`` [s] (the reference DBC's IMU_Data cycle).
+    #: Stated IMU noise (1σ, white) behind the axle lower bound's σ (``filters.axle_bound``) and the
+    #: step test of a_x, a_y and r (``conditioning._step_check``): sideslip-kalman-thesis §6.2,
+    #: σ² = 2.99e-4 for a_y [m/s²] and r [rad/s], sampled every ``imu_period_s`` [s] (the
+    #: reference DBC's IMU_Data cycle).
     lateral_accel_noise_m_s2: float = field(default=0.0173, metadata=_range(0.0, None))
     yaw_rate_noise_rad_s: float = field(default=0.0173, metadata=_range(0.0, None))
     imu_period_s: float = field(default=0.01, metadata=_positive())

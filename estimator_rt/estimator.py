@@ -216,6 +216,16 @@ class Estimator:
         self.out[:] = new_outputs()
 
     @property
+    def conditioning_state(self) -> np.ndarray:
+        """The conditioning state (layout ``conditioning.S_*``), for reasons and counts; read only."""
+        return self._st
+
+    @property
+    def conditioning_constants(self) -> np.ndarray:
+        """The conditioning constants (layout ``conditioning.EC_*``); read only."""
+        return self._ec
+
+    @property
     def speed_source(self) -> int:
         """Where this step's u came from (``models.longitudinal_speed.SOURCE_*``)."""
         return int(self._st[cond.S_SPEED_SOURCE])

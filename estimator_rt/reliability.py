@@ -295,7 +295,8 @@ WRONG_SAMPLE_T_S = 1.3
 #: frame of (message, signal, value in the DBC's unit) during the braking drive's high-μ phase.
 WRONG_SAMPLES = (("BrakeTorques", "BrakeTorqueFL", 8190.0), ("BrakeTorques", "BrakeTorqueFL", 3000.0),
                  ("IMU_Data", "YawRate", 150.0), ("WheelSpeeds", "WheelSpeedFL", 0.0),
-                 ("WheelSpeeds", "WheelSpeedRL", 20.0))
+                 ("WheelSpeeds", "WheelSpeedRL", 20.0), ("IMU_Data", "AccelY", -15.0),
+                 ("SteeringAngle", "SteeringWheelAngle", 300.0))
 
 
 def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, signal: str, value: float,
@@ -318,13 +319,16 @@ def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, 
     return out, old.timestamp
 
 
-def fault_counts(estimator: Estimator) -> tuple[int, int]:
-    """(wheel-force faults seen, all wheels; steps of r no car can make), ``friction_pf`` and
-    ``axle_bound``."""
+def fault_counts(estimator: Estimator) -> tuple[int, int, int]:
+    """(wheel-force faults seen, all wheels; steps of the prefiltered r no car can make; samples
+    of a_x, a_y, r or the steering angle refused for their step), ``friction_pf``,
+    ``axle_bound`` and ``conditioning._step_check``."""
+    from .conditioning import S_STEP_FAULTS
     from .filters.axle_bound import AB_R_IMPLAUSIBLE
     from .filters.friction_pf import EF_IMPLAUSIBLE
 
-    return int(estimator.friction.est[:, EF_IMPLAUSIBLE].sum()), int(estimator._ab[AB_R_IMPLAUSIBLE])
+    return (int(estimator.friction.est[:, EF_IMPLAUSIBLE].sum()), int(estimator._ab[AB_R_IMPLAUSIBLE]),
+            int(estimator.conditioning_state[S_STEP_FAULTS]))
 
 
 def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
@@ -336,15 +340,18 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
     on μ_max, ``wheel_clean`` / ``wheel_wrong`` (4,) and ``axle_clean`` / ``axle_wrong`` (2,), and
     ``false_clean_s`` / ``false_wrong_s``: how long any bound claimed more than the truth allows,
     by over 0.05 (a wheel's μ_max; an axle's higher one); ``faults_clean`` / ``faults_wrong``
-    (``fault_counts``).
+    (``fault_counts``); ``beta_off_deg``, the largest |β̂ − β̂ of the clean replay| [deg] where both
+    are valid, and ``sideslip_invalid_ticks``, the ticks the wrong replay's sideslip output is
+    invalid and the clean one's valid.
     """
     from .offline import replay
-    from .outputs import MU_LOWER, MU_LOWER_AXLE
+    from .outputs import MU_LOWER, MU_LOWER_AXLE, Out
 
     wrong, t_wrong = with_wrong_sample(cfg, frames, message, signal, value, t_s)
     t_true = truth["t_s"]
     mu_true = np.stack([truth[f"mu_max_{w}"] for w in ("fl", "fr", "rl", "rr")], axis=1)
     out: dict = {"sample": f"{signal} = {value:g}"}
+    kept = {}
     for name, run in (("clean", frames), ("wrong", wrong)):
         replayed = {}  # the replay's estimator, for its fault counts
         res = replay(run, cfg, on_step=lambda est, _t, replayed=replayed: replayed.setdefault("est", est))
@@ -359,6 +366,12 @@ def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
         out[f"false_{name}_s"] = float(false.sum() * cfg.loop.period_s)
         out[f"violations_{name}"] = int(sum(output_violations(row) for row in res.outputs))
         out[f"faults_{name}"] = fault_counts(replayed["est"])
+        kept[name] = o
+    valid = {k: o[:, Out.SIDESLIP_VALID] > 0.5 for k, o in kept.items()}
+    both = valid["clean"] & valid["wrong"]
+    off = np.abs(kept["wrong"][both, Out.BETA] - kept["clean"][both, Out.BETA])
+    out["beta_off_deg"] = float(np.degrees(off.max())) if off.size else 0.0
+    out["sideslip_invalid_ticks"] = int((valid["clean"] & ~valid["wrong"]).sum())
     return out
 
 
@@ -664,9 +677,10 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                      f"largest lower bound in 2 s, wheels {_fmt_mu(w['wheel_wrong'])} (clean "
                      f"{_fmt_mu(w['wheel_clean'])}), axles {_fmt_mu(w['axle_wrong'])} (clean "
                      f"{_fmt_mu(w['axle_clean'])}); a bound above the true μ + 0.05 for "
-                     f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); faults seen "
-                     f"(wheel force, yaw-rate steps) {w['faults_wrong']}; "
-                     f"violations {w['violations_wrong']}"))
+                     f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); β off the "
+                     f"clean replay by at most {w['beta_off_deg']:.3f}°, sideslip invalid "
+                     f"{w['sideslip_invalid_ticks']} ticks; faults seen (wheel force, yaw-rate "
+                     f"steps, input steps) {w['faults_wrong']}; violations {w['violations_wrong']}"))
     say("filter corruption")
     cf = _corrupt_filters(cfg, frames, 2.5)
     res["corruption"] = cf

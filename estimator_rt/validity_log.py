@@ -215,6 +215,8 @@ class ValidityLog:
         else:
             why = slot_reason(float(self._state.value[s]), float(self._state.t_rx_s[s]), t_s, self._inp, s,
                               src.dbc_range)
+            if why is None:
+                why = self._step_reason(s)
             if why is None:  # the estimator judged otherwise (it never should): say so, not nothing
                 why = "judged invalid by the estimator, no reason found here"
             elif why.startswith("timed out"):
@@ -224,6 +226,20 @@ class ValidityLog:
                             f"counter {counter}, too short {short}")
             self._emit(s, logging.WARNING, t_s, "%s invalid: %s", (self._names[s], why))
         self._drops[s] = drops
+
+    def _step_reason(self, s: int) -> str | None:
+        """Why ``conditioning._step_check`` refused slot ``s``'s newest sample; None if it did not."""
+        if s not in cond.STEP_SLOTS:
+            return None
+        j = cond.STEP_SLOTS.index(s)
+        st, ec = self._estimator.conditioning_state, self._estimator.conditioning_constants
+        if not st[cond.S_STEP_BAD + j] > 0.5:
+            return None
+        unit = _UNITS[Slot(s)]
+        ms = (st[cond.S_STEP_RAW_T + j] - st[cond.S_STEP_ACC_T + j]) * 1e3
+        return (f"implausible step: {st[cond.S_STEP_RAW + j]:.4g} {unit}, {ms:.0f} ms after "
+                f"{st[cond.S_STEP_ACC + j]:.4g} {unit}; the car changes it by at most "
+                f"{ec[cond.EC_STEP_RATE + j]:.4g} {unit} per second (sample not used)")
 
     def _invalid(self, slots) -> str:
         return ", ".join(s.name.lower() for s in slots if not self._input_mask >> s & 1)

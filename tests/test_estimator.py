@@ -192,6 +192,67 @@ def test_bunched_wheel_speed_stamps_are_no_wheel_acceleration():
     assert abs(cond._sample_force(0.0, 500.0, st, 0, ec, PV)) > 2 * most
 
 
+@pytest.mark.parametrize("slot, wrong", [(Slot.ACCEL_Y, -15.0), (Slot.YAW_RATE, 150.0 * math.pi / 180.0),
+                                         (Slot.STEERING_WHEEL_ANGLE, math.radians(300.0)),
+                                         (Slot.ACCEL_X, 12.0)])
+def test_a_sample_stepping_faster_than_the_car_can_is_invalid_not_used(slot, wrong):
+    """One in-range sample far from its neighbours (conditioning._step_check): before, an a_y of
+    −15 m/s² in a curve moved β̂ by up to 1.5° on the simulated drives and the output stayed
+    valid. Now the slot is invalid while that sample is its newest, the sideslip output says so,
+    and the estimate is the undisturbed one after it."""
+    clean = _run(Estimator(CFG, TIMEOUTS, ALL), n=800)
+
+    def glitch(state, t, k):
+        if k == 600:
+            state.value[slot] = wrong
+
+    est = Estimator(CFG, TIMEOUTS, ALL)
+    out = _run(est, n=800, mutate=glitch)
+    bit = 1 << int(slot)
+    bad = [k for k in range(800) if not int(out[k, Out.INPUT_VALID]) & bit]
+    assert bad == [600, 601, 602]  # the sample's ticks, until the next one (k = 603)
+    assert est._st[cond.S_STEP_FAULTS] == 1
+    if slot != Slot.ACCEL_X:  # a_x is not an input of the sideslip output
+        assert np.all(out[600:603, Out.SIDESLIP_VALID] == 0)
+    assert np.all(out[603:, Out.SIDESLIP_VALID] == clean[603:, Out.SIDESLIP_VALID])
+    assert np.abs(out[603:, Out.BETA] - clean[603:, Out.BETA]).max() < math.radians(0.02)
+
+
+def test_two_samples_that_agree_are_a_level_not_a_fault():
+    """A step to a new level the test refuses once: the sample after it agrees with it, so the
+    level is taken (a level is never refused for good); before the level, nothing is refused."""
+    est = Estimator(CFG, TIMEOUTS, ALL)
+
+    def step(state, t, k):
+        if k >= 600:
+            state.value[Slot.ACCEL_Y] = AY_SS + 8.0
+
+    out = _run(est, n=700, mutate=step)
+    bit = 1 << int(Slot.ACCEL_Y)
+    bad = [k for k in range(700) if not int(out[k, Out.INPUT_VALID]) & bit]
+    assert bad == [600, 601, 602] and est._st[cond.S_STEP_FAULTS] == 1
+
+
+def test_bunched_imu_stamps_are_no_step():
+    """Two samples received 0.5 ms apart (the first one 9.5 ms late) span an IMU cycle: a change
+    the car makes in 10 ms passes, one it cannot make does not."""
+    ec = cond.estimator_constants(CFG)
+    inp = cond.input_table(TIMEOUTS, ALL)
+    st = cond.new_state()
+    values = np.zeros(N_SLOTS)
+    t_rx = np.zeros(N_SLOTS)
+    valid = np.ones(N_SLOTS)
+    j = cond.STEP_SLOTS.index(Slot.ACCEL_Y)
+    jerk_10ms = cond.JERK_MAX_M_S3 * CFG.friction.imu_period_s
+    samples = ((1.0, 3.0, True), (1.0005, 3.0 + 0.9 * jerk_10ms, True), (1.001, 3.0 + 2.5 * jerk_10ms, False))
+    for t, ay, ok in samples:
+        values[Slot.ACCEL_Y] = ay
+        t_rx[:] = t
+        valid[:] = 1.0
+        cond._step_check(values, t_rx, inp, ec, st, valid, 0.0)
+        assert (valid[Slot.ACCEL_Y] == 1.0) == ok and (st[cond.S_STEP_BAD + j] == 0.0) == ok
+
+
 def test_free_wheels_correct_the_speed_at_full_rate_while_driving():
     """Front-wheel drive: the undriven rear wheels are as trustworthy as when coasting, so a low first
     sample is corrected at ``A_FAST``; with every wheel driven, wheels reading high (slip) may pull u

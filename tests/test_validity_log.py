@@ -107,6 +107,19 @@ def test_an_implausible_value_names_the_range(caplog):
     assert len(back) == 1
 
 
+def test_a_sample_stepping_faster_than_the_car_can_names_the_step(caplog):
+    clock = FakeClock()
+    t0 = clock.t
+    frames = [imu_frame(t0 + 5_000_000 + i * 10_000_000, accel_y=15.0 if i == 20 else 0.0) for i in range(60)]
+    loop, _est, _ = make_loop(clock, [FakeBus(clock, frames, record=False)], record=False)
+    with caplog.at_level(logging.DEBUG, logger=LOGGER):
+        loop.run(max_cycles=150)
+    ay = [r.getMessage() for r in lines(caplog, "input accel_y", logging.WARNING)]
+    assert ay == ["input accel_y (IMU_Data.AccelY) invalid: implausible step: 15 m/s², 10 ms after 0 m/s²; "
+                  "the car changes it by at most 500 m/s² per second (sample not used)"]
+    assert len(lines(caplog, "input accel_y (IMU_Data.AccelY) valid after", logging.INFO)) == 1
+
+
 def test_slot_reason_follows_the_tests_of_input_validity():
     decoder, _ = load_codec(CFG)
     inp = cond.input_table(decoder.timeouts_s, decoder.mapped)

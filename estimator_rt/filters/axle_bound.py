@@ -258,6 +258,11 @@ def tuning_vector(friction_cfg, prefilter_cutoff_hz: float) -> np.ndarray:
     return ac
 
 
+def most_yaw_accel(friction_cfg, params: np.ndarray) -> float:
+    """[rad/s²] ``_most_yaw_accel`` for the friction section's ``mu_max`` and vehicle ``params``."""
+    return float(_most_yaw_accel(tuning_vector(friction_cfg, 0.0), params))
+
+
 def settle_time(prefilter_hz: float, cutoff_hz: float) -> float:
     """[s] Three time constants of the r prefilter and of the ṙ low-pass together: after a gap in r
     the prefilter's catch-up has left ṙ to within a few per cent of its size (0.14 s at 10 / 5 Hz)."""
