@@ -5,6 +5,7 @@ inf, wrong types, out of range) and the CLI through bad files; these are the one
 traceback, exit 0, or a message without the key or the right file.
 """
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,22 @@ def test_a_bad_dbc_is_named_with_its_config_file_and_key(tmp_path, capsys):
     line = err.strip()
     assert rc == 2 and len(line.splitlines()) == 1
     assert line.count(str(cfg)) == 1 and "dbc[1]" in line and str(junk) in line
+
+
+def test_a_cycle_key_unlike_the_dbc_cycle_is_a_warning_naming_both(caplog):
+    import dataclasses
+
+    from estimator_rt.io.codec import InputDecoder
+
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    with caplog.at_level(logging.WARNING, logger="estimator_rt.io.codec"):
+        InputDecoder(cfg)
+        assert not caplog.records  # the reference DBC's cycles are the defaults
+        slow = dataclasses.replace(cfg.friction, wheel_speed_period_s=0.02)
+        InputDecoder(dataclasses.replace(cfg, friction=slow))
+    (line,) = [r.getMessage() for r in caplog.records if r.name == "estimator_rt.io.codec"]
+    assert line.startswith(str(cfg.source)) and "friction.wheel_speed_period_s is 0.02 s" in line
+    assert "WheelSpeeds a cycle of 10 ms" in line
 
 
 def _csv(path: Path, columns, rows: int = 3) -> Path:

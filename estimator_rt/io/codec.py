@@ -16,6 +16,7 @@ and sign = -1 for ``invert: true``, flipped again while ``sign_signal`` reads
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -26,7 +27,7 @@ from cantools.database.can import Message, Signal
 from ..config import Config, MessageCheckConfig, SignalConfig
 from ..errors import CodecError, ConfigError
 from ..outputs import N_OUT, Out
-from ..slots import N_SLOTS, SLOT_KEYS, InputState
+from ..slots import N_SLOTS, SLOT_KEYS, InputState, Slot
 from . import _codec_kernels as k
 from .dbc import LoadedDbc, MessageLookupError, find_message, load_dbcs
 from .e2e import CRC8_SAE_J1850_TABLE
@@ -76,6 +77,38 @@ def _range_limits(sig: Signal) -> tuple[bool, float, float]:
         return False, -math.inf, math.inf
     tol = 0.01 * abs(float(sig.scale))
     return True, float(lo) - tol, float(hi) + tol
+
+
+log = logging.getLogger(__name__)
+
+#: The config keys that state a message's cycle for the step tests, and the slots whose message it is.
+CYCLE_KEYS = (
+    ("friction.wheel_speed_period_s", (Slot.WHEEL_SPEED_FL, Slot.WHEEL_SPEED_FR, Slot.WHEEL_SPEED_RL,
+                                       Slot.WHEEL_SPEED_RR)),
+    ("friction.imu_period_s", (Slot.YAW_RATE, Slot.ACCEL_X, Slot.ACCEL_Y)),
+    ("sideslip.steering_period_s", (Slot.STEERING_WHEEL_ANGLE,)),
+)
+
+
+def cycle_mismatches(cfg: Config, slot_messages: dict[int, Message]) -> list[str]:
+    """One line per config cycle key (``CYCLE_KEYS``) that differs from the GenMsgCycleTime the DBC
+    gives a message of its slots (``slot_messages``: slot → its message). The step tests take two
+    samples to span at least the key's time: set below the real cycle, receive stamps bunched by a
+    stalled host can read as a step no car makes."""
+    lines = []
+    for key, slots in CYCLE_KEYS:
+        section, name = key.split(".")
+        stated = getattr(getattr(cfg, section), name)
+        seen = {}
+        for slot in slots:
+            msg = slot_messages.get(int(slot))
+            if msg is not None and msg.cycle_time:
+                seen[msg.name] = msg.cycle_time
+        for message, cycle_ms in seen.items():
+            if abs(cycle_ms * 1e-3 - stated) > 1e-9:
+                lines.append(f"{key} is {stated:g} s, but the DBC gives {message} a cycle of "
+                             f"{cycle_ms:g} ms; set the key to the cycle the bus has")
+    return lines
 
 
 class SlotSource(NamedTuple):
@@ -190,6 +223,9 @@ class InputDecoder:
         self._itab = np.array(rows_i, dtype=np.int64).reshape(-1, k.D_NCOLS)
         self._ftab = np.array(rows_f, dtype=np.float64).reshape(-1, k.DF_NCOLS)
         self.frame_ids = tuple(fid for fid, _ in groups)
+        slot_messages = {slot: msg for _dbc, msg, members in groups.values() for slot, *_ in members}
+        for line in cycle_mismatches(cfg, slot_messages):
+            log.warning("%s: %s", self._file, line)
         self.can_filters = [
             {"can_id": fid, "can_mask": 0x1FFFFFFF if ext else 0x7FF, "extended": ext}
             for fid, ext in groups
