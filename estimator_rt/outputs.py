@@ -41,6 +41,8 @@ class Out(IntEnum):
                               #: from the axle's combined F_x and F_y (``filters.axle_bound``; both wheels
                               #: on a uniform road, never the low wheel of a μ-split)
     MU_LOWER_AXLE_REAR = 27   #: [-] the same for the rear axle, max(μ_RL, μ_RR) ≥ this
+    FIXED_MU_USED = 28   #: 1 when the sideslip filter's grip of some wheel or axle is ``sideslip.fixed_mu``
+                         #: (no confident friction estimate behind it), else 0
 
 
 N_OUT = len(Out)
@@ -59,4 +61,5 @@ def new_outputs() -> np.ndarray:
     out[MU_STATE] = 0.0
     out[MU_LOWER] = 0.0
     out[MU_LOWER_AXLE] = 0.0
+    out[Out.FIXED_MU_USED] = 0.0
     return out

@@ -102,13 +102,22 @@ def sideslip_errors(a: Aligned) -> np.ndarray:
 
 
 def sideslip_metrics(a: Aligned) -> dict[str, float]:
+    """β RMSE / MAE / MAX [deg] over the valid ticks, their share of all ticks, and
+    ``beta_within_2sigma_fraction``: the share of the valid ticks whose error is within ±2 σ_β, the
+    output's own spread (about 95 % if σ_β were the error's standard deviation; NaN for a CSV
+    without ``sigma_beta``)."""
     err = np.degrees(sideslip_errors(a))
     n_total = a.t_s.size
+    sigma = a.est.get("sigma_beta")
+    within = float("nan")
+    if sigma is not None and err.size:
+        within = float(np.mean(np.abs(err) <= 2.0 * np.degrees(sigma[a.est["sideslip_valid"] > 0.5])))
     return {
         "beta_rmse_deg": rmse(err),
         "beta_mae_deg": mae(err),
         "beta_max_deg": max_abs(err),
         "beta_valid_fraction": err.size / n_total if n_total else float("nan"),
+        "beta_within_2sigma_fraction": within,
     }
 
 
@@ -271,9 +280,9 @@ def evaluation_table(a: Aligned) -> str:
     s = sideslip_metrics(a)
     parts = [
         markdown_table(
-            ["β RMSE [deg]", "β MAE [deg]", "β MAX [deg]", "β valid"],
+            ["β RMSE [deg]", "β MAE [deg]", "β MAX [deg]", "β valid", "β within ±2σ_β"],
             [[fmt(s["beta_rmse_deg"]), fmt(s["beta_mae_deg"]), fmt(s["beta_max_deg"]),
-              f"{100 * s['beta_valid_fraction']:.0f} %"]],
+              f"{100 * s['beta_valid_fraction']:.0f} %", percent(s["beta_within_2sigma_fraction"])]],
         )
     ]
     f = friction_metrics(a)

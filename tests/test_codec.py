@@ -528,7 +528,7 @@ def _ref_encoder(**sideslip):
     return OutputEncoder(cfg, [LoadedDbc("estimator_rt.dbc", REF_DBC, db)]), db
 
 
-def twin_frames(outputs, status, db, counter, fixed_mu=0):
+def twin_frames(outputs, status, db, counter):
     """Expected payloads of the three frames by plain Python + cantools packing (no kernels)."""
 
     def raw_of(sig, x, unit=1.0):
@@ -552,7 +552,7 @@ def twin_frames(outputs, status, db, counter, fixed_mu=0):
     ok = all(v is not None for v in vals.values())
     vals = {n: (0 if v is None else v) for n, v in vals.items()}
     vals["SideslipValid"] = bit(outputs[Out.SIDESLIP_VALID], 0) if ok else 0
-    vals["FixedMuUsed"] = fixed_mu
+    vals["FixedMuUsed"] = bit(outputs[Out.FIXED_MU_USED], 0)
     frames.append((m, vals))
 
     m = db.get_message_by_name("EST_Friction")
@@ -640,13 +640,13 @@ def cycle_vectors(draw):
 
 
 @SETTINGS
-@given(vectors=st.lists(cycle_vectors(), min_size=1, max_size=3), fixed=st.booleans())
-def test_twin_encode_frames(vectors, fixed):
-    enc, db = _ref_encoder(mu_source="fixed" if fixed else "friction")
+@given(vectors=st.lists(cycle_vectors(), min_size=1, max_size=3))
+def test_twin_encode_frames(vectors):
+    enc, db = _ref_encoder()
     for counter, (outputs, status) in enumerate(vectors):
         enc.encode(outputs, status)
         got = [bytes(f[1]) for f in enc.frames]
-        assert got == twin_frames(outputs, status, db, counter, int(fixed))
+        assert got == twin_frames(outputs, status, db, counter)
 
 
 @SETTINGS
@@ -733,9 +733,10 @@ def test_encode_nan_clears_validity_and_sends_zero():
 
 
 def test_encode_counters_buffers_and_status_rate():
-    enc, db = _ref_encoder(mu_source="fixed")
+    enc, db = _ref_encoder()
     payloads = [f[1] for f in enc.frames]
     out, status = new_outputs(), new_status()
+    out[Out.FIXED_MU_USED] = 1.0  # the estimator's run-time flag, sent as it is
     for i in range(20):
         enc.encode(out, status, with_status=(i % 5 == 0))
         assert enc.sideslip_frame[1] is payloads[0]  # preallocated, rewritten in place

@@ -253,6 +253,29 @@ def test_bunched_imu_stamps_are_no_step():
         assert (valid[Slot.ACCEL_Y] == 1.0) == ok and (st[cond.S_STEP_BAD + j] == 0.0) == ok
 
 
+def test_fixed_mu_used_says_when_the_grip_rests_on_the_configured_mu(tmp_path):
+    """EST_Sideslip.FixedMuUsed used to be the config's mu_source only: 0 by default even while
+    the filter ran on sideslip.fixed_mu because the friction filter claimed nothing."""
+    from estimator_rt.offline import replay_file
+    from estimator_rt.sim import simulate
+
+    out = _run(Estimator(CFG, TIMEOUTS, ALL), n=300)  # cornering, no brakes: nothing claimed
+    assert np.all(out[1:, Out.FIXED_MU_USED] == 1)
+    sim = simulate("braking_mu_step_strong", _DEFAULT.vehicle, tmp_path, seed=3, noise=True)
+    o = replay_file(sim.log_path, _DEFAULT).outputs
+    conf = o[:, Out.MU_CONF_FL:Out.MU_CONF_FL + 4] >= _DEFAULT.sideslip.friction_confidence_min
+    flag = o[:, Out.FIXED_MU_USED]
+    assert set(np.unique(flag)) == {0.0, 1.0}
+    assert np.all(flag[~conf.any(axis=1)] == 1)
+    # 0 only where every wheel has a friction estimate behind its grip: its own, its axle
+    # neighbour's, or for a rear wheel the front wheel's on its side (estimator._wheel_mu)
+    fl, fr, rl, rr = conf.T
+    backed = (fl | fr) & (rl | rr | fl) & (rr | rl | fr)
+    assert np.all(backed[flag == 0])
+    fixed = dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(_DEFAULT.sideslip, mu_source="fixed"))
+    assert np.all(replay_file(sim.log_path, fixed).outputs[1:, Out.FIXED_MU_USED] == 1)
+
+
 def test_free_wheels_correct_the_speed_at_full_rate_while_driving():
     """Front-wheel drive: the undriven rear wheels are as trustworthy as when coasting, so a low first
     sample is corrected at ``A_FAST``; with every wheel driven, wheels reading high (slip) may pull u

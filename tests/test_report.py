@@ -33,10 +33,14 @@ def test_align_interpolates_truth_and_sideslip_uses_valid_ticks_only():
     t = np.arange(0.0, 1.0, 0.004) + 0.002
     truth = {"t_s": np.arange(0.0, 1.0, 0.001), "beta_rad": np.arange(0.0, 1.0, 0.001) * 0.01}
     valid = (t > 0.5).astype(float)
-    est = _estimates(t, beta=t * 0.01 + np.radians(0.1), sideslip_valid=valid)
+    # σ_β of 0.04° on the first half of the valid ticks, 0.06° on the rest: the 0.1° error is
+    # within ±2σ_β on the second half only
+    sigma = np.radians(np.where(t < 0.75, 0.04, 0.06))
+    est = _estimates(t, beta=t * 0.01 + np.radians(0.1), sideslip_valid=valid, sigma_beta=sigma)
     a = align(est, truth)
     m = sideslip_metrics(a)
     assert m["beta_rmse_deg"] == pytest.approx(0.1, rel=1e-6)
+    assert m["beta_within_2sigma_fraction"] == pytest.approx(np.mean(t[t > 0.5] >= 0.75))
     assert m["beta_valid_fraction"] == pytest.approx(np.mean(a.est["sideslip_valid"]))
     assert 0.4 < m["beta_valid_fraction"] < 0.6
 

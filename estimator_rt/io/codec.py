@@ -456,10 +456,10 @@ def _bit(src: int, index: int, bit: int) -> dict:
     return {"kind": k.K_BIT, "src": src, "index": int(index), "bit": bit}
 
 
-def _sideslip_sources(cfg: Config) -> dict[str, dict]:
+def _sideslip_sources() -> dict[str, dict]:
     return {
         "SideslipValid": _bit(_OUT, Out.SIDESLIP_VALID, 0),
-        "FixedMuUsed": {"kind": k.K_CONST, "const": float(cfg.sideslip.mu_source == "fixed")},
+        "FixedMuUsed": _bit(_OUT, Out.FIXED_MU_USED, 0),
         "SideslipAngle": _value(_OUT, Out.BETA, _RAD_TO_DEG, "SideslipValid"),
         "LateralVelocity": _value(_OUT, Out.V_Y, 1.0, "SideslipValid"),
         "YawRateEst": _value(_OUT, Out.YAW_RATE, _RAD_TO_DEG, "SideslipValid"),
@@ -521,8 +521,7 @@ class OutputEncoder:
     Parameters
     ----------
     cfg : Config
-        ``cfg.outputs`` names the five messages, looked up in ``cfg.dbc``;
-        ``cfg.sideslip.mu_source`` sets EST_Sideslip.FixedMuUsed.
+        ``cfg.outputs`` names the five messages, looked up in ``cfg.dbc``.
     dbcs : sequence of LoadedDbc, optional
         Already parsed databases; default: parse ``cfg.dbc``.
 
@@ -555,7 +554,7 @@ class OutputEncoder:
         self._file = str(cfg.source) if cfg.source is not None else "<config>"
         dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         plan = (
-            ("sideslip_message", cfg.outputs.sideslip_message, _sideslip_sources(cfg)),
+            ("sideslip_message", cfg.outputs.sideslip_message, _sideslip_sources()),
             ("friction_message", cfg.outputs.friction_message, _friction_sources()),
             ("friction_state_message", cfg.outputs.friction_state_message, _friction_state_sources()),
             ("status_message", cfg.outputs.status_message, _status_sources()),
