@@ -144,6 +144,9 @@ JERK_MAX_M_S3 = 500.0
 #: Most hand-wheel rate [rad/s], 2000 °/s: twice what drivers reach in an evasive manoeuvre
 #: (~1000 °/s; the simulated suite's fastest is 800 °/s, ``sine_sweep``).
 STEERING_RATE_MAX_RAD_S = math.radians(2000.0)
+#: Noise of a steering-angle sensor [rad], 1σ: its 0.1° resolution (the reference DBC's, and
+#: common): without it a hand wheel turning at exactly the most rate is refused on quantisation.
+STEERING_NOISE_RAD = math.radians(0.1)
 #: A step may exceed the most rate of change by this many σ of the difference of two samples.
 STEP_SIGMAS = 6.0
 
@@ -550,11 +553,10 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
     ec[EC_STEP_RATE:EC_STEP_RATE + 4] = (most_yaw_accel(cfg.friction, vehicle_params(cfg.vehicle)),
                                          JERK_MAX_M_S3, JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S)
-    # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise. The steering angle's
-    # is far below its rate allowance over one cycle (0.35 rad at 10 ms).
+    # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise.
     ec[EC_STEP_NOISE:EC_STEP_NOISE + 4] = (cfg.friction.yaw_rate_noise_rad_s,
                                            cfg.friction.lateral_accel_noise_m_s2,
-                                           cfg.friction.lateral_accel_noise_m_s2, 0.0)
+                                           cfg.friction.lateral_accel_noise_m_s2, STEERING_NOISE_RAD)
     ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 4] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
                                            cfg.friction.imu_period_s, cfg.sideslip.steering_period_s)
     return ec

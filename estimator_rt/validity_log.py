@@ -12,7 +12,8 @@ cycle is two comparisons while nothing is held.
 
 Lines. For each mapped input slot, on each change of its bit in ``Out.INPUT_VALID``: the slot, its
 message and signal, and why (``slot_reason``: no frame yet, timed out, outside the DBC range,
-outside the plausible range ``conditioning.SLOT_LIMITS``). A time-out also counts the frames of
+outside the plausible range ``conditioning.SLOT_LIMITS``; else ``_step_reason``: a sample that
+stepped faster than the car can, ``conditioning._step_check``). A time-out also counts the frames of
 its message that the decoder dropped since the slot was last valid (too short, checksum, counter),
 which is how a dropped frame makes a slot invalid. A slot still invalid ``STARTUP_S`` after the
 first status cycle, never having been valid, is reported then (a sender that is off or a wrong

@@ -125,11 +125,14 @@ def test_a_cycle_key_unlike_the_dbc_cycle_is_a_warning_naming_both(caplog):
     with caplog.at_level(logging.WARNING, logger="estimator_rt.io.codec"):
         InputDecoder(cfg)
         assert not caplog.records  # the reference DBC's cycles are the defaults
-        slow = dataclasses.replace(cfg.friction, wheel_speed_period_s=0.02)
-        InputDecoder(dataclasses.replace(cfg, friction=slow))
+        longer = dataclasses.replace(cfg.friction, wheel_speed_period_s=0.02)  # only less sensitive
+        InputDecoder(dataclasses.replace(cfg, friction=longer))
+        assert not caplog.records
+        shorter = dataclasses.replace(cfg.sideslip, steering_period_s=0.005)
+        InputDecoder(dataclasses.replace(cfg, sideslip=shorter))
     (line,) = [r.getMessage() for r in caplog.records if r.name == "estimator_rt.io.codec"]
-    assert line.startswith(str(cfg.source)) and "friction.wheel_speed_period_s is 0.02 s" in line
-    assert "WheelSpeeds a cycle of 10 ms" in line
+    assert line.startswith(str(cfg.source)) and "sideslip.steering_period_s is 0.005 s" in line
+    assert "SteeringAngle (0xC2) 10 ms; set it to at least 0.01 s" in line
 
 
 def _csv(path: Path, columns, rows: int = 3) -> Path:

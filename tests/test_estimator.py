@@ -253,6 +253,25 @@ def test_bunched_imu_stamps_are_no_step():
         assert (valid[Slot.ACCEL_Y] == 1.0) == ok and (st[cond.S_STEP_BAD + j] == 0.0) == ok
 
 
+@pytest.mark.parametrize("rate_deg_s, refused", [(2000.0, False), (2600.0, True)])
+def test_a_hand_wheel_at_the_most_rate_passes_on_its_resolution(rate_deg_s, refused):
+    """A steering ramp at STEERING_RATE_MAX_RAD_S, sampled every 10 ms in 0.1° steps (the DBC's
+    resolution), passes; one 30 % faster does not (a helper's review found 2000 °/s refused on
+    quantisation alone before the sensor's σ was in the allowance)."""
+    ec = cond.estimator_constants(CFG)
+    inp = cond.input_table(TIMEOUTS, ALL)
+    st = cond.new_state()
+    values, t_rx, valid = np.zeros(N_SLOTS), np.zeros(N_SLOTS), np.ones(N_SLOTS)
+    seen = []
+    for i in range(30):
+        values[Slot.STEERING_WHEEL_ANGLE] = math.radians(round(rate_deg_s * 0.01 * i, 1))
+        t_rx[:] = 1.0 + 0.01 * i
+        valid[:] = 1.0
+        cond._step_check(values, t_rx, inp, ec, st, valid, 0.0)
+        seen.append(valid[Slot.STEERING_WHEEL_ANGLE] == 0.0)
+    assert any(seen) == refused
+
+
 def test_fixed_mu_used_says_when_the_grip_rests_on_the_configured_mu(tmp_path):
     """EST_Sideslip.FixedMuUsed used to be the config's mu_source only: 0 by default even while
     the filter ran on sideslip.fixed_mu because the friction filter claimed nothing."""

@@ -25,6 +25,8 @@
 # - No rear-wheel steering and no per-wheel drive torque in this DBC: those slots stay unmapped.
 # Timeouts: 5 message periods, as in default.yaml. Periods from openpilot's Hyundai CAN parser:
 # ESP12 and SAS11 100 Hz, WHL_SPD11 50 Hz. EMS11's rate is not listed there; 0.2 s is a guess.
+# The step tests take two samples to span at least their message's cycle (the DBC has no
+# GenMsgCycleTime to check it against): WHL_SPD11's 20 ms below; IMU and steering 10 ms, the defaults.
 vehicle: evoque.yaml
 dbc:
   - ../../dbc/hyundai_2015_ccan.dbc
@@ -44,3 +46,6 @@ signals:
   brake_torque_rl: {message: ESP12, signal: CYL_PRES, factor: 11.3, timeout_s: 0.05}
   brake_torque_rr: {message: ESP12, signal: CYL_PRES, factor: 11.3, timeout_s: 0.05}
   reference_speed: {message: EMS11, signal: VS, factor: 0.2777777777777778, timeout_s: 0.2}
+
+friction:
+  wheel_speed_period_s: 0.02     # WHL_SPD11, 50 Hz

@@ -27,7 +27,9 @@
 # - ESP_21.ESP_v_Signal: ESP vehicle reference speed, km/h in 0.01 steps.
 # - No rear-wheel steering and no per-wheel drive torque mapped: those slots stay unmapped.
 # Timeouts: 5 message periods, as in default.yaml. Periods from openpilot's VW MQB CAN parser:
-# LWI_01 and ESP_19 100 Hz; ESP_02, ESP_05 and ESP_21 50 Hz.
+# LWI_01 and ESP_19 100 Hz; ESP_02, ESP_05 and ESP_21 50 Hz. The step tests take two samples to
+# span at least their message's cycle (the DBC has no GenMsgCycleTime to check it against):
+# ESP_02's 20 ms below; wheel speeds and steering 10 ms, the defaults.
 vehicle: evoque.yaml
 dbc:
   - ../../dbc/vw_mqb.dbc
@@ -47,3 +49,6 @@ signals:
   brake_torque_rl: {message: ESP_05, signal: ESP_Bremsdruck, factor: 11.3, timeout_s: 0.1}
   brake_torque_rr: {message: ESP_05, signal: ESP_Bremsdruck, factor: 11.3, timeout_s: 0.1}
   reference_speed: {message: ESP_21, signal: ESP_v_Signal, factor: 0.2777777777777778, timeout_s: 0.1}
+
+friction:
+  imu_period_s: 0.02             # ESP_02 (yaw rate, a_x, a_y), 50 Hz

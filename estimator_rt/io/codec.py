@@ -91,23 +91,25 @@ CYCLE_KEYS = (
 
 
 def cycle_mismatches(cfg: Config, slot_messages: dict[int, Message]) -> list[str]:
-    """One line per config cycle key (``CYCLE_KEYS``) that differs from the GenMsgCycleTime the DBC
-    gives a message of its slots (``slot_messages``: slot → its message). The step tests take two
-    samples to span at least the key's time: set below the real cycle, receive stamps bunched by a
-    stalled host can read as a step no car makes."""
+    """One line per config cycle key (``CYCLE_KEYS``) below the GenMsgCycleTime the DBC gives a
+    message of its slots (``slot_messages``: slot → its message). The step tests take two samples
+    to span at least the key's time: below the real cycle, receive stamps bunched by a stalled host
+    can read as a step no car makes; above it they are only less sensitive, so one key over
+    messages of several cycles is right at the longest."""
     lines = []
     for key, slots in CYCLE_KEYS:
         section, name = key.split(".")
         stated = getattr(getattr(cfg, section), name)
-        seen = {}
+        cycles = {}
         for slot in slots:
             msg = slot_messages.get(int(slot))
             if msg is not None and msg.cycle_time:
-                seen[msg.name] = msg.cycle_time
-        for message, cycle_ms in seen.items():
-            if abs(cycle_ms * 1e-3 - stated) > 1e-9:
-                lines.append(f"{key} is {stated:g} s, but the DBC gives {message} a cycle of "
-                             f"{cycle_ms:g} ms; set the key to the cycle the bus has")
+                cycles[f"{msg.name} (0x{msg.frame_id:X})"] = msg.cycle_time * 1e-3
+        longest = max(cycles.values(), default=0.0)
+        if longest > stated + 1e-9:
+            which = ", ".join(f"{m} {c * 1e3:g} ms" for m, c in cycles.items() if c > stated + 1e-9)
+            lines.append(f"{key} is {stated:g} s, below the DBC's cycle of {which}; set it to at least "
+                         f"{longest:g} s")
     return lines
 
 

@@ -23,7 +23,7 @@ class Status(IntEnum):
     CPU_TIME_P99_S = 3    #: [s] 99th percentile of the cycle compute time over the period
     BUS_HEALTHY = 4       #: 1 when the bus is open and error-free, else 0
     BUS_FAULT = 5         #: io.bus.BusFault code of the newest bus fault while it is held, else 0
-    STALE_INPUTS = 6      #: bit s set when mapped input slot s is missing or older than its timeout
+    STALE_INPUTS = 6      #: bit s set when mapped input slot s is invalid (``Out.INPUT_VALID``)
     BUS_ERRORS = 7        #: [-] bus errors since start (sent saturated)
     FILTER_REINITS = 8    #: [-] filter re-initialisations since start, all filters (sent saturated)
     LATENESS_MAX_S = 9    #: [s] largest tick lateness over the status window
