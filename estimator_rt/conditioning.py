@@ -523,8 +523,9 @@ def input_table(timeouts_s: np.ndarray, mapped: np.ndarray) -> np.ndarray:
     return inp
 
 
-def estimator_constants(cfg: Config) -> np.ndarray:
-    """Constants vector ``ec`` (layout ``EC_*``) from the config."""
+def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.ndarray:
+    """Constants vector ``ec`` (layout ``EC_*``) from the config and its vehicle parameters
+    (``models.params.vehicle_params``; computed here when not given)."""
     ec = np.zeros(N_EC)
     ec[EC_PERIOD] = cfg.loop.period_s
     ec[EC_DT_MAX] = DT_MAX_PERIODS * cfg.loop.period_s
@@ -551,7 +552,9 @@ def estimator_constants(cfg: Config) -> np.ndarray:
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
     ec[EC_WS_NOISE] = cfg.friction.wheel_speed_noise_m_s
     ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
-    ec[EC_STEP_RATE:EC_STEP_RATE + 4] = (most_yaw_accel(cfg.friction, vehicle_params(cfg.vehicle)),
+    if params is None:
+        params = vehicle_params(cfg.vehicle)
+    ec[EC_STEP_RATE:EC_STEP_RATE + 4] = (most_yaw_accel(cfg.friction, params),
                                          JERK_MAX_M_S3, JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S)
     # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise.
     ec[EC_STEP_NOISE:EC_STEP_NOISE + 4] = (cfg.friction.yaw_rate_noise_rad_s,

@@ -204,7 +204,7 @@ class Estimator:
         self._ab = abd.new_state()
         self._axle_lower = np.zeros(2)
         self._inp = cond.input_table(timeouts_s, mapped)
-        self._ec = cond.estimator_constants(cfg)
+        self._ec = cond.estimator_constants(cfg, self.params)
         self._st = cond.new_state()
         self._valid = np.zeros(N_SLOTS)
         self._dt = np.zeros(1)
