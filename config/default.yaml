@@ -77,6 +77,7 @@ sideslip:
   fixed_mu: 1.0
   min_speed_m_s: 2.0
   steering_period_s: 0.01          # reference DBC SteeringAngle cycle, 10 ms: the shortest step two samples are taken to span (step test)
+  rear_steer_period_s: 0.02        # reference DBC RearSteer cycle, 20 ms (step test)
   initial_spread_v_y_m_s: 0.1      # step 1 of §3; about the |v| of moderate cornering
   initial_spread_r_rad_s: 0.01     # step 1 of §3; a few times the yaw-rate sensor noise
   friction_confidence_min: 0.5     # half-way up the friction confidence scale

@@ -26,7 +26,7 @@ gets a third, on the samples as received (``_sample_force``): a low-pass spreads
 under the ceiling that the sample's own force is far above.
 
 Validity. Slot s is valid when it is mapped, finite, inside its plausible range (``SLOT_LIMITS``)
-and younger than its timeout, and, for a_x, a_y, r and the steering angle, when its newest sample
+and younger than its timeout, and, for a_x, a_y, r and the steering angles, when its newest sample
 did not step from the last good one faster than the car can (``_step_check``); bit s of
 ``INPUT_VALID`` says so. A slot that the signal map does
 not map is not an error when a known default stands in for it: rear-wheel angle δ2 = 0 (a
@@ -118,10 +118,10 @@ EC_MZ_DEADBAND = 19  #: [N·m] shrinkage of the left / right F_x yaw moment; < 0
 EC_MU_SPLIT_MARGIN = 20  #: [-] a wheel's μ_lo or |F_x|/F_z this far above its neighbour's μ̂: a μ-split
 EC_WS_NOISE = 21  #: [m/s] stated wheel-speed noise, 1σ per sample
 EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of samples is taken to span
-EC_STEP_RATE = 23  #: (4) most rate of change of each of ``STEP_SLOTS`` [SI/s]
-EC_STEP_NOISE = 27  #: (4) stated noise of each, 1σ [SI]
-EC_STEP_CYCLE = 31  #: [s] (4) its message cycle: the least time two of its samples are taken to span
-N_EC = 35
+EC_STEP_RATE = 23  #: (5) most rate of change of each of ``STEP_SLOTS`` [SI/s]
+EC_STEP_NOISE = 28  #: (5) stated noise of each, 1σ [SI]
+EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
+N_EC = 38
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -136,7 +136,7 @@ OMEGA_DOT_MAX_GAP_S = 0.2
 #: two wheel-speed samples makes of it (``_sample_force``).
 SAMPLE_FORCE_SIGMAS = 6.0
 #: The slots whose samples are tested for a step faster than the car can make (``_step_check``).
-STEP_SLOTS = (Slot.YAW_RATE, Slot.ACCEL_X, Slot.ACCEL_Y, Slot.STEERING_WHEEL_ANGLE)
+STEP_SLOTS = (Slot.YAW_RATE, Slot.ACCEL_X, Slot.ACCEL_Y, Slot.STEERING_WHEEL_ANGLE, Slot.REAR_WHEEL_ANGLE)
 #: Most rate of change of a measured body acceleration [m/s³]: 6× the largest step of the
 #: simulated suite (0.83 m/s² in one 10 ms IMU cycle, ``sine_sweep``), where a hand wheel turns
 #: at up to 800 °/s. A step beyond it is a fault of the sample, or a shock no model here describes.
@@ -144,9 +144,13 @@ JERK_MAX_M_S3 = 500.0
 #: Most hand-wheel rate [rad/s], 2000 °/s: twice what drivers reach in an evasive manoeuvre
 #: (~1000 °/s; the simulated suite's fastest is 800 °/s, ``sine_sweep``).
 STEERING_RATE_MAX_RAD_S = math.radians(2000.0)
-#: Noise of a steering-angle sensor [rad], 1σ: its 0.1° resolution (the reference DBC's, and
-#: common): without it a hand wheel turning at exactly the most rate is refused on quantisation.
-STEERING_NOISE_RAD = math.radians(0.1)
+#: Most rear-wheel steering rate [rad/s], 200 °/s: several times what rear-steer actuators turn
+#: their few degrees at.
+REAR_STEER_RATE_MAX_RAD_S = math.radians(200.0)
+#: Noise of a steering-angle sensor [rad], 1σ: the hand wheel's 0.1° resolution (the reference
+#: DBC's, and common; its rear angle's is 0.002°): without it a wheel turning at exactly the most
+#: rate is refused on quantisation.
+ANGLE_NOISE_RAD = math.radians(0.1)
 #: A step may exceed the most rate of change by this many σ of the difference of two samples.
 STEP_SIGMAS = 6.0
 
@@ -192,13 +196,13 @@ S_MZ = 85  #: [N·m] M_x of all four wheel forces, no dead band (axles' lateral 
 S_FXR = 86  #: [N] (4) plausibility force per wheel (``_sample_force``), NaN when not available
 S_WR = 90  #: [m/s] (4) newest wheel-speed sample as received
 S_WR_PREV = 94  #: [m/s] (4) the one before
-S_STEP_ACC = 98  #: [SI] (4) last sample of each of ``STEP_SLOTS`` that passed ``_step_check``
-S_STEP_ACC_T = 102  #: [s] (4) its receive time (NaN: none yet)
-S_STEP_RAW = 106  #: [SI] (4) last sample received, passed or not
-S_STEP_RAW_T = 110  #: [s] (4) its receive time
-S_STEP_BAD = 114  #: (4) 1 while the newest sample is the one that failed
-S_STEP_FAULTS = 118  #: number of samples of ``STEP_SLOTS`` that failed
-N_ST = 119
+S_STEP_ACC = 98  #: [SI] (5) last sample of each of ``STEP_SLOTS`` that passed ``_step_check``
+S_STEP_ACC_T = 103  #: [s] (5) its receive time (NaN: none yet)
+S_STEP_RAW = 108  #: [SI] (5) last sample received, passed or not
+S_STEP_RAW_T = 113  #: [s] (5) its receive time
+S_STEP_BAD = 118  #: (5) 1 while the newest sample is the one that failed
+S_STEP_FAULTS = 123  #: number of samples of ``STEP_SLOTS`` that failed
+N_ST = 124
 
 
 @njit(cache=True)
@@ -554,14 +558,16 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.nda
     ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
     if params is None:
         params = vehicle_params(cfg.vehicle)
-    ec[EC_STEP_RATE:EC_STEP_RATE + 4] = (most_yaw_accel(cfg.friction, params),
-                                         JERK_MAX_M_S3, JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S)
+    ec[EC_STEP_RATE:EC_STEP_RATE + 5] = (most_yaw_accel(cfg.friction, params), JERK_MAX_M_S3,
+                                         JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S, REAR_STEER_RATE_MAX_RAD_S)
     # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise.
-    ec[EC_STEP_NOISE:EC_STEP_NOISE + 4] = (cfg.friction.yaw_rate_noise_rad_s,
+    ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = (cfg.friction.yaw_rate_noise_rad_s,
                                            cfg.friction.lateral_accel_noise_m_s2,
-                                           cfg.friction.lateral_accel_noise_m_s2, STEERING_NOISE_RAD)
-    ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 4] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
-                                           cfg.friction.imu_period_s, cfg.sideslip.steering_period_s)
+                                           cfg.friction.lateral_accel_noise_m_s2,
+                                           ANGLE_NOISE_RAD, ANGLE_NOISE_RAD)
+    ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 5] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
+                                           cfg.friction.imu_period_s, cfg.sideslip.steering_period_s,
+                                           cfg.sideslip.rear_steer_period_s)
     return ec
 
 
@@ -575,7 +581,7 @@ def new_state() -> np.ndarray:
     st[S_FX:S_FX + 4] = np.nan
     st[S_FXB:S_FXB + 4] = np.nan
     st[S_FXR:S_FXR + 4] = np.nan
-    st[S_STEP_ACC_T:S_STEP_ACC_T + 4] = np.nan
-    st[S_STEP_RAW_T:S_STEP_RAW_T + 4] = np.nan
+    st[S_STEP_ACC_T:S_STEP_ACC_T + 5] = np.nan
+    st[S_STEP_RAW_T:S_STEP_RAW_T + 5] = np.nan
     st[S_MZ] = np.nan
     return st

@@ -295,6 +295,8 @@ class SideslipConfig:
     #: The steering-angle message's cycle [s] (the reference DBC's SteeringAngle, 10 ms): the
     #: least time two of its samples are taken to span in the step test (``conditioning._step_check``).
     steering_period_s: float = field(default=0.01, metadata=_positive())
+    #: The same for the rear-wheel angle's message (the reference DBC's RearSteer, 20 ms).
+    rear_steer_period_s: float = field(default=0.02, metadata=_positive())
     #: Spread of the initial particles around (v = 0, r = r_meas), step 1 of §3.
     initial_spread_v_y_m_s: float = field(default=0.1, metadata=_range(0.0, None))
     initial_spread_r_rad_s: float = field(default=0.01, metadata=_range(0.0, None))

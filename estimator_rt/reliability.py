@@ -296,7 +296,7 @@ WRONG_SAMPLE_T_S = 1.3
 WRONG_SAMPLES = (("BrakeTorques", "BrakeTorqueFL", 8190.0), ("BrakeTorques", "BrakeTorqueFL", 3000.0),
                  ("IMU_Data", "YawRate", 150.0), ("WheelSpeeds", "WheelSpeedFL", 0.0),
                  ("WheelSpeeds", "WheelSpeedRL", 20.0), ("IMU_Data", "AccelY", -15.0),
-                 ("SteeringAngle", "SteeringWheelAngle", 300.0))
+                 ("SteeringAngle", "SteeringWheelAngle", 300.0), ("RearSteer", "RearWheelAngle", 10.0))
 
 
 def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, signal: str, value: float,

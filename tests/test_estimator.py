@@ -194,7 +194,7 @@ def test_bunched_wheel_speed_stamps_are_no_wheel_acceleration():
 
 @pytest.mark.parametrize("slot, wrong", [(Slot.ACCEL_Y, -15.0), (Slot.YAW_RATE, 150.0 * math.pi / 180.0),
                                          (Slot.STEERING_WHEEL_ANGLE, math.radians(300.0)),
-                                         (Slot.ACCEL_X, 12.0)])
+                                         (Slot.REAR_WHEEL_ANGLE, math.radians(10.0)), (Slot.ACCEL_X, 12.0)])
 def test_a_sample_stepping_faster_than_the_car_can_is_invalid_not_used(slot, wrong):
     """One in-range sample far from its neighbours (conditioning._step_check): before, an a_y of
     −15 m/s² in a curve moved β̂ by up to 1.5° on the simulated drives and the output stayed

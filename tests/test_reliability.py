@@ -132,7 +132,8 @@ def test_one_wrong_sample_past_every_check_claims_no_more_friction(braking_drive
 
 @pytest.mark.parametrize("message, signal, value", [("IMU_Data", "AccelY", -15.0),
                                                     ("IMU_Data", "YawRate", 150.0),
-                                                    ("SteeringAngle", "SteeringWheelAngle", 300.0)])
+                                                    ("SteeringAngle", "SteeringWheelAngle", 300.0),
+                                                    ("RearSteer", "RearWheelAngle", 10.0)])
 def test_one_wrong_sample_past_every_check_leaves_the_sideslip_estimate(braking_drive, braking_frames,
                                                                        message, signal, value):
     """Before the step test, one AccelY of −15 m/s² on this drive moved β̂ by 1.5° with the output
@@ -140,7 +141,9 @@ def test_one_wrong_sample_past_every_check_leaves_the_sideslip_estimate(braking_
     stays with the undisturbed replay's."""
     w = rel.wrong_sample(CFG, braking_frames, read_csv(braking_drive.truth_path), message, signal, value,
                          rel.WRONG_SAMPLE_T_S)
-    assert w["faults_wrong"][2] == 1 and 1 <= w["sideslip_invalid_ticks"] <= 3
+    # invalid while the refused sample is its slot's newest: 2-3 ticks of 4 ms at a 10 ms cycle,
+    # 5 at RearSteer's 20 ms
+    assert w["faults_wrong"][2] == 1 and 1 <= w["sideslip_invalid_ticks"] <= 5
     assert w["beta_off_deg"] < 0.1
     assert w["violations_wrong"] == 0
 

@@ -87,6 +87,7 @@ CYCLE_KEYS = (
                                        Slot.WHEEL_SPEED_RR)),
     ("friction.imu_period_s", (Slot.YAW_RATE, Slot.ACCEL_X, Slot.ACCEL_Y)),
     ("sideslip.steering_period_s", (Slot.STEERING_WHEEL_ANGLE,)),
+    ("sideslip.rear_steer_period_s", (Slot.REAR_WHEEL_ANGLE,)),
 )
 
 
