@@ -121,7 +121,8 @@ EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of sa
 EC_STEP_RATE = 23  #: (5) most rate of change of each of ``STEP_SLOTS`` [SI/s]
 EC_STEP_NOISE = 28  #: (5) stated noise of each, 1σ [SI]
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
-N_EC = 38
+EC_WHEEL_GRIP = 38  #: 1: the sideslip model's grip reads each wheel's μ (peaked), 0: the axles' (paper)
+N_EC = 39
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -553,6 +554,7 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.nda
     ec[EC_MU_FLOOR_MARGIN] = cfg.sideslip.mu_floor_margin if cfg.sideslip.model == "peaked" else 0.0
     # Likewise the yaw moment of unequal left / right F_x: the paper's eq. (1b) has none.
     ec[EC_MZ_DEADBAND] = cfg.sideslip.track_moment_deadband_n_m if cfg.sideslip.model == "peaked" else -1.0
+    ec[EC_WHEEL_GRIP] = 1.0 if cfg.sideslip.model == "peaked" else 0.0
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
     ec[EC_WS_NOISE] = cfg.friction.wheel_speed_noise_m_s
     ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s

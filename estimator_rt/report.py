@@ -104,14 +104,17 @@ def sideslip_errors(a: Aligned) -> np.ndarray:
 def sideslip_metrics(a: Aligned) -> dict[str, float]:
     """β RMSE / MAE / MAX [deg] over the valid ticks, their share of all ticks, and
     ``beta_within_2sigma_fraction``: the share of the valid ticks whose error is within ±2 σ_β, the
-    output's own spread (about 95 % if σ_β were the error's standard deviation; NaN for a CSV
-    without ``sigma_beta``)."""
+    output's own spread (about 95 % if σ_β were the error's standard deviation), over the ticks
+    where both are finite (NaN without any, or without ``sigma_beta``)."""
     err = np.degrees(sideslip_errors(a))
     n_total = a.t_s.size
     sigma = a.est.get("sigma_beta")
     within = float("nan")
-    if sigma is not None and err.size:
-        within = float(np.mean(np.abs(err) <= 2.0 * np.degrees(sigma[a.est["sideslip_valid"] > 0.5])))
+    if sigma is not None:
+        both = np.abs(err), 2.0 * np.degrees(sigma[a.est["sideslip_valid"] > 0.5])
+        known = np.isfinite(both[0]) & np.isfinite(both[1])
+        if known.any():
+            within = float(np.mean(both[0][known] <= both[1][known]))
     return {
         "beta_rmse_deg": rmse(err),
         "beta_mae_deg": mae(err),

@@ -253,6 +253,23 @@ def test_bunched_imu_stamps_are_no_step():
         assert (valid[Slot.ACCEL_Y] == 1.0) == ok and (st[cond.S_STEP_BAD + j] == 0.0) == ok
 
 
+def test_fixed_mu_used_counts_only_the_mu_the_model_reads():
+    """A μ-split front axle: FL confident at 0.4, FR's own bound far above it, so FR's wheel grip
+    is the fixed μ while the axle μ is FL's 0.4 (a helper's review). The peaked model reads FR's
+    wheel μ: flagged; the paper model reads only the axle μ: not."""
+    est = np.zeros((4, fpf.N_EF))
+    est[[0, 2, 3], fpf.EF_CONF] = 1.0
+    est[:, fpf.EF_MU] = 0.4
+    est[1, fpf.EF_LOWER] = 0.8
+    q = np.zeros(spf.N_Q)
+    q[spf.Q_FZ_FL:spf.Q_FZ_FL + 4] = 4000.0
+    for cfg, flagged in ((_DEFAULT, 1.0), (CFG, 0.0)):
+        ec = cond.estimator_constants(cfg)
+        out = new_outputs()
+        _axle_mu(ec, PV, est, q, out)
+        assert out[Out.FIXED_MU_USED] == flagged and out[Out.MU_FRONT_USED] == 0.4
+
+
 @pytest.mark.parametrize("rate_deg_s, refused", [(2000.0, False), (2600.0, True)])
 def test_a_hand_wheel_at_the_most_rate_passes_on_its_resolution(rate_deg_s, refused):
     """A steering ramp at STEERING_RATE_MAX_RAD_S, sampled every 10 ms in 0.1° steps (the DBC's
@@ -286,11 +303,11 @@ def test_fixed_mu_used_says_when_the_grip_rests_on_the_configured_mu(tmp_path):
     flag = o[:, Out.FIXED_MU_USED]
     assert set(np.unique(flag)) == {0.0, 1.0}
     assert np.all(flag[~conf.any(axis=1)] == 1)
-    # 0 only where every wheel has a friction estimate behind its grip: its own, its axle
-    # neighbour's, or for a rear wheel the front wheel's on its side (estimator._wheel_mu)
+    # 0 only where every μ the peaked model reads has an estimate behind it: each axle's (its own
+    # confident wheels'), and each wheel's (its own, its axle neighbour's or, for a rear wheel,
+    # the front wheel's on its side; estimator._wheel_mu), which the axles' already implies
     fl, fr, rl, rr = conf.T
-    backed = (fl | fr) & (rl | rr | fl) & (rr | rl | fr)
-    assert np.all(backed[flag == 0])
+    assert np.all(((fl | fr) & (rl | rr))[flag == 0])
     fixed = dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(_DEFAULT.sideslip, mu_source="fixed"))
     assert np.all(replay_file(sim.log_path, fixed).outputs[1:, Out.FIXED_MU_USED] == 1)
 
