@@ -124,11 +124,10 @@ def test_bound_force_is_eq4_with_its_own_lowpass(cutoff_hz):
     assert np.all(np.abs(fxb[k]) > np.abs(fx[k]) + 0.2 * abs(settled))
 
 
-def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
-    """The plausibility test's F_x (friction_pf, "Implausible forces") is eq. (4) on the torques as
-    received: a brake step is in it at once and in full, and one brake-torque sample of 6000 N·m
-    is a force far beyond any tyre's, where F_x and the bound force see a fraction of it. The
-    wheel's measurement is then distrusted, its bound not lifted."""
+def _braked_with_one_wrong_sample(slot: Slot, value: float):
+    """Steady cornering braked at 1000 N·m per wheel from tick 500, with ``slot`` = ``value`` in
+    the frame of tick 600; returns the estimator and, per tick, F_x, the bound force and the
+    plausibility force (4,) and front-left's lower bound."""
     est = Estimator(CFG, TIMEOUTS, ALL)
     state = InputState()
     fx, fxb, fxr, lower = [], [], [], []
@@ -137,13 +136,21 @@ def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
         _fill(state, t, k)
         state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = 1000.0 if k >= 500 else 0.0
         if k == 600:
-            state.value[Slot.BRAKE_TORQUE_FL] = 6000.0
+            state.value[slot] = value
         est.step(state, t)
         fx.append(est._st[cond.S_FX:cond.S_FX + 4].copy())
         fxb.append(est._st[cond.S_FXB:cond.S_FXB + 4].copy())
         fxr.append(est._st[cond.S_FXR:cond.S_FXR + 4].copy())
         lower.append(est.out[Out.MU_LOWER_FL])
-    fx, fxb, fxr = np.array(fx), np.array(fxb), np.array(fxr)
+    return est, np.array(fx), np.array(fxb), np.array(fxr), lower
+
+
+def test_unfiltered_force_shows_one_wrong_sample_the_low_passes_spread():
+    """The plausibility test's F_x (friction_pf, "Implausible forces") is eq. (4) on the torques as
+    received: a brake step is in it at once and in full, and one brake-torque sample of 6000 N·m
+    is a force far beyond any tyre's, where F_x and the bound force see a fraction of it. The
+    wheel's measurement is then distrusted, its bound not lifted."""
+    est, fx, fxb, fxr, lower = _braked_with_one_wrong_sample(Slot.BRAKE_TORQUE_FL, 6000.0)
     step = -1000.0 / PV[cond.R_S]
     np.testing.assert_allclose(fxr[500] - fxr[499], step, rtol=1e-9)  # in full, at the step
     assert abs(fx[500, 0] - fx[499, 0]) < 0.2 * abs(step)  # 12 %: one 4 ms step of the 5 Hz low-pass
@@ -158,20 +165,9 @@ def test_a_wheel_speed_sample_of_zero_is_a_force_no_tyre_transmits():
     """One WheelSpeedFL frame of 0 while braking: through the low-passes its ω̇ stays under the
     plausibility ceiling (it lifted μ_lo to 1.14 on μ = 1 in ``cornering_braking``); on the raw
     samples it is tens of kN, so the wheel is distrusted and its bound not lifted."""
-    est = Estimator(CFG, TIMEOUTS, ALL)
-    state = InputState()
-    fxr, lower = [], []
-    for k in range(700):
-        t = k * 0.004
-        _fill(state, t, k)
-        state.value[Slot.BRAKE_TORQUE_FL:Slot.BRAKE_TORQUE_FL + 4] = 1000.0 if k >= 500 else 0.0
-        if k == 600:
-            state.value[Slot.WHEEL_SPEED_FL] = 0.0
-        est.step(state, t)
-        fxr.append(est._st[cond.S_FXR])
-        lower.append(est.out[Out.MU_LOWER_FL])
+    est, _fx, _fxb, fxr, lower = _braked_with_one_wrong_sample(Slot.WHEEL_SPEED_FL, 0.0)
     fz = est.friction.meas[0, fpf.M_FZ]
-    assert abs(fxr[600]) > 2 * fz
+    assert abs(fxr[600, 0]) > 2 * fz
     np.testing.assert_array_equal(est.friction.est[:, fpf.EF_IMPLAUSIBLE], [1, 0, 0, 0])
     assert max(lower[600:]) < max(lower[550:600]) + 0.005
 
