@@ -116,10 +116,10 @@ EC_FORCE_CUTOFF = 17  #: [Hz] low-pass of the bound force's wheel speed and torq
 EC_MU_FLOOR_MARGIN = 18  #: [-] sideslip μ ≥ this × the μ the measured forces need, 0: no floor
 EC_MZ_DEADBAND = 19  #: [N·m] shrinkage of the left / right F_x yaw moment; < 0: the moment is off
 EC_MU_SPLIT_MARGIN = 20  #: [-] a wheel's μ_lo or |F_x|/F_z this far above its neighbour's μ̂: a μ-split
-EC_WS_NOISE = 21  #: [m/s] stated wheel-speed noise, 1σ per sample
+EC_WS_NOISE = 21  #: [N·s] the sample force's shrink times the pair's time step (``_sample_force``)
 EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of samples is taken to span
 EC_STEP_RATE = 23  #: (5) most rate of change of each of ``STEP_SLOTS`` [SI/s]
-EC_STEP_NOISE = 28  #: (5) stated noise of each, 1σ [SI]
+EC_STEP_NOISE = 28  #: (5) what each of ``STEP_SLOTS`` may step beyond its rate: ``STEP_SIGMAS`` √2 σ [SI]
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
 EC_WHEEL_GRIP = 38  #: 1: the sideslip model's grip reads each wheel's μ (peaked), 0: the axles' (paper)
 N_EC = 39
@@ -249,7 +249,7 @@ def _step_check(values, t_rx, inp, ec, st, valid, bits):
         if valid[s] > 0.5 and t_rx[s] != st[S_STEP_RAW_T + j]:
             v = values[s]
             rate = ec[EC_STEP_RATE + j]
-            noise = STEP_SIGMAS * math.sqrt(2.0) * ec[EC_STEP_NOISE + j]
+            noise = ec[EC_STEP_NOISE + j]
             cycle = ec[EC_STEP_CYCLE + j]
             t_acc = st[S_STEP_ACC_T + j]
             ok = not (t_rx[s] - t_acc <= inp[I_TIMEOUT, s])  # NaN: none yet
@@ -293,7 +293,7 @@ def _sample_force(drive, brake, st, i, ec, p):
     f_torque = _wheel_force(drive, brake, st[S_WB + i] / r, st[S_WB_PREV + i] / r, st[S_W_DT + i], fz, p)
     dt = max(st[S_W_DT + i], ec[EC_WS_PERIOD])
     f_samples = _wheel_force(drive, brake, st[S_WR + i] / r, st[S_WR_PREV + i] / r, dt, fz, p)
-    noise = SAMPLE_FORCE_SIGMAS * math.sqrt(2.0) * ec[EC_WS_NOISE] * p[I_W] / (r * r * dt)
+    noise = ec[EC_WS_NOISE] / dt
     shrunk = math.copysign(max(abs(f_samples) - noise, 0.0), f_samples)
     return shrunk if abs(shrunk) > abs(f_torque) else f_torque
 
@@ -556,17 +556,18 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.nda
     ec[EC_MZ_DEADBAND] = cfg.sideslip.track_moment_deadband_n_m if cfg.sideslip.model == "peaked" else -1.0
     ec[EC_WHEEL_GRIP] = 1.0 if cfg.sideslip.model == "peaked" else 0.0
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
-    ec[EC_WS_NOISE] = cfg.friction.wheel_speed_noise_m_s
-    ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
     if params is None:
         params = vehicle_params(cfg.vehicle)
+    # The shrink of two samples' noise, as a force: 6 √2 σ_v of speed, times I / r_s², over Δt.
+    ec[EC_WS_NOISE] = (SAMPLE_FORCE_SIGMAS * math.sqrt(2.0) * cfg.friction.wheel_speed_noise_m_s
+                       * params[I_W] / params[R_S] ** 2)
+    ec[EC_WS_PERIOD] = cfg.friction.wheel_speed_period_s
     ec[EC_STEP_RATE:EC_STEP_RATE + 5] = (most_yaw_accel(cfg.friction, params), JERK_MAX_M_S3,
                                          JERK_MAX_M_S3, STEERING_RATE_MAX_RAD_S, REAR_STEER_RATE_MAX_RAD_S)
     # The thesis' σ of a_y (§6.2) stands for a_x too: one sensor, one noise.
-    ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = (cfg.friction.yaw_rate_noise_rad_s,
-                                           cfg.friction.lateral_accel_noise_m_s2,
-                                           cfg.friction.lateral_accel_noise_m_s2,
-                                           ANGLE_NOISE_RAD, ANGLE_NOISE_RAD)
+    sigmas = np.array((cfg.friction.yaw_rate_noise_rad_s, cfg.friction.lateral_accel_noise_m_s2,
+                       cfg.friction.lateral_accel_noise_m_s2, ANGLE_NOISE_RAD, ANGLE_NOISE_RAD))
+    ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = STEP_SIGMAS * math.sqrt(2.0) * sigmas
     ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 5] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
                                            cfg.friction.imu_period_s, cfg.sideslip.steering_period_s,
                                            cfg.sideslip.rear_steer_period_s)

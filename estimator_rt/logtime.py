@@ -256,8 +256,12 @@ def screen(frames: Iterable, jump_s: float, report: StampReport, restart_s: floa
 
 def _not_used_behind(back: list, report: StampReport) -> None:
     for number, msg, _ in back:
-        report.behind += 1
-        report._note_bad(number, msg.timestamp)
+        _behind(number, msg, report)
+
+
+def _behind(number: int, msg, report: StampReport) -> None:
+    report.behind += 1
+    report._note_bad(number, msg.timestamp)
 
 
 def _confirmed(held: list, jump_s: float, report: StampReport) -> Iterator[tuple[int, object, float]]:
@@ -277,8 +281,7 @@ def _on_clock(number: int, msg, t: float, clock: float, jump_s: float, report: S
     log clock after it) for a time at most ``jump_s`` ahead of ``clock``: more than ``jump_s``
     behind is not used, a little behind counts at the clock's time."""
     if t < clock - jump_s:
-        report.behind += 1
-        report._note_bad(number, msg.timestamp)
+        _behind(number, msg, report)
         return None, clock
     clock = max(t, clock)
     return clock, clock

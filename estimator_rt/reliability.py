@@ -321,7 +321,7 @@ def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, 
 
 def fault_counts(estimator: Estimator) -> tuple[int, int, int]:
     """(wheel-force faults seen, all wheels; steps of the prefiltered r no car can make; samples
-    of a_x, a_y, r or the steering angle refused for their step), ``friction_pf``,
+    of a_x, a_y, r or a steering angle refused for their step), ``friction_pf``,
     ``axle_bound`` and ``conditioning._step_check``."""
     from .conditioning import S_STEP_FAULTS
     from .filters.axle_bound import AB_R_IMPLAUSIBLE
