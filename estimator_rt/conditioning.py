@@ -121,8 +121,11 @@ EC_WS_PERIOD = 22  #: [s] wheel-speed message cycle: the least time a pair of sa
 EC_STEP_RATE = 23  #: (5) most rate of change of each of ``STEP_SLOTS`` [SI/s]
 EC_STEP_NOISE = 28  #: (5) what each of ``STEP_SLOTS`` may step beyond its rate: ``STEP_SIGMAS`` √2 σ [SI]
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
-EC_WHEEL_GRIP = 38  #: 1: the sideslip model's grip reads each wheel's μ (peaked), 0: the axles' (paper)
+EC_MU_READ = 38  #: which μ the sideslip estimator reads, ``MU_READ_*``
 N_EC = 39
+
+#: ``EC_MU_READ``: the baselines read no μ, the paper model the axles' μ, the peaked one the wheels' too.
+MU_READ_NONE, MU_READ_AXLES, MU_READ_WHEELS = 0.0, 1.0, 2.0
 
 #: Brake torque above which a wheel counts as braked [N·m] (~2 % of a full stop, above the
 #: 2 N·m resolution of the reference bus); drive torque above which a wheel counts as driven.
@@ -554,7 +557,10 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.nda
     ec[EC_MU_FLOOR_MARGIN] = cfg.sideslip.mu_floor_margin if cfg.sideslip.model == "peaked" else 0.0
     # Likewise the yaw moment of unequal left / right F_x: the paper's eq. (1b) has none.
     ec[EC_MZ_DEADBAND] = cfg.sideslip.track_moment_deadband_n_m if cfg.sideslip.model == "peaked" else -1.0
-    ec[EC_WHEEL_GRIP] = 1.0 if cfg.sideslip.model == "peaked" else 0.0
+    if cfg.sideslip.estimator != "particle_filter":
+        ec[EC_MU_READ] = MU_READ_NONE
+    else:
+        ec[EC_MU_READ] = MU_READ_WHEELS if cfg.sideslip.model == "peaked" else MU_READ_AXLES
     ec[EC_MU_SPLIT_MARGIN] = cfg.sideslip.mu_split_margin
     if params is None:
         params = vehicle_params(cfg.vehicle)

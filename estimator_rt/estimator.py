@@ -73,7 +73,8 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
     carries the same force, times the margin. The axle μ (``Q_MU1``/``Q_MU2``, the paper model's
     saturation and the peaked shape factor B/μ^p) takes only the axle's own confident wheels.
     ``Out.FIXED_MU_USED`` says whether any μ the sideslip model reads is the fixed μ (before the
-    floor raises it): the wheels' and the axles' for the peaked model, the axles' for the paper one."""
+    floor raises it): the wheels' and the axles' for the peaked model, the axles' for the paper one,
+    none for the baselines (``conditioning.EC_MU_READ``)."""
     margin = ec[cond.EC_MU_FLOOR_MARGIN]
     floor_on = margin > 0.0 and ss_q[spf.Q_AY_OK] > 0.5
     from_friction = ec[cond.EC_MU_FROM_FRICTION] > 0.5
@@ -85,7 +86,8 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
                  from_friction and fr_est[2, fpf.EF_CONF] >= conf_min,
                  from_friction and fr_est[3, fpf.EF_CONF] >= conf_min)
     fixed_used = False
-    wheel_grip = ec[cond.EC_WHEEL_GRIP] > 0.5
+    mu_read = ec[cond.EC_MU_READ]
+    wheel_grip = mu_read == cond.MU_READ_WHEELS
     for axle in range(2):
         kl = 2 * axle
         kr = kl + 1
@@ -113,8 +115,9 @@ def _axle_mu(ec, p, fr_est, ss_q, out):
         mu_r = _wheel_mu(conf_r, mu_hat_r, fr_est[kr, fpf.EF_LOWER], fx_r, fz_r,
                          track_r, fr_est[1, fpf.EF_MU], conf_l, mu_hat_l, mu_fixed, split_margin)
         # A borrowed μ̂ equal to the fixed μ to the last bit would read as fixed: not a real case.
-        if not (conf_l or conf_r) or (wheel_grip and ((not conf_l and mu_l == mu_fixed)
-                                                      or (not conf_r and mu_r == mu_fixed))):
+        axle_fixed = not (conf_l or conf_r)
+        wheel_fixed = (not conf_l and mu_l == mu_fixed) or (not conf_r and mu_r == mu_fixed)
+        if (mu_read != cond.MU_READ_NONE and axle_fixed) or (wheel_grip and wheel_fixed):
             fixed_used = True
         if floor_on:
             # Steady-state split of m a_y* over the axles, with the axles' lateral forces also

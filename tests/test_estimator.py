@@ -259,11 +259,18 @@ def test_fixed_mu_used_counts_only_the_mu_the_model_reads():
     est[1, fpf.EF_LOWER] = 0.8
     q = np.zeros(spf.N_Q)
     q[spf.Q_FZ_FL:spf.Q_FZ_FL + 4] = 4000.0
-    for cfg, flagged in ((_DEFAULT, 1.0), (CFG, 0.0)):
+    baseline = dataclasses.replace(_DEFAULT, sideslip=dataclasses.replace(_DEFAULT.sideslip, estimator="ukf"))
+    for cfg, flagged in ((_DEFAULT, 1.0), (CFG, 0.0), (baseline, 0.0)):
         ec = cond.estimator_constants(cfg)
         out = new_outputs()
         _axle_mu(ec, PV, est, q, out)
         assert out[Out.FIXED_MU_USED] == flagged and out[Out.MU_FRONT_USED] == 0.4
+    # Nothing confident: both particle filter models run on the fixed μ; a baseline reads no μ.
+    est[:, fpf.EF_CONF] = 0.0
+    for cfg, flagged in ((_DEFAULT, 1.0), (CFG, 1.0), (baseline, 0.0)):
+        out = new_outputs()
+        _axle_mu(cond.estimator_constants(cfg), PV, est, q, out)
+        assert out[Out.FIXED_MU_USED] == flagged
 
 
 @pytest.mark.parametrize("rate_deg_s, refused", [(2000.0, False), (2600.0, True)])
