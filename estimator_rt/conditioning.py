@@ -122,7 +122,8 @@ EC_STEP_RATE = 23  #: (5) most rate of change of each of ``STEP_SLOTS`` [SI/s]
 EC_STEP_NOISE = 28  #: (5) what each of ``STEP_SLOTS`` may step beyond its rate: ``STEP_SIGMAS`` √2 σ [SI]
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
 EC_MU_READ = 38  #: which μ the sideslip estimator reads, ``MU_READ_*``
-N_EC = 39
+EC_FROZEN_N = 39  #: (5) identical samples in a row that make each of ``STEP_SLOTS`` frozen; 0: not tested
+N_EC = 44
 
 #: ``EC_MU_READ``: the baselines read no μ, the paper model the axles' μ, the peaked one the wheels' too.
 MU_READ_NONE, MU_READ_AXLES, MU_READ_WHEELS = 0.0, 1.0, 2.0
@@ -157,6 +158,18 @@ REAR_STEER_RATE_MAX_RAD_S = math.radians(200.0)
 ANGLE_NOISE_RAD = math.radians(0.1)
 #: A step may exceed the most rate of change by this many σ of the difference of two samples.
 STEP_SIGMAS = 6.0
+#: A sensor whose stated noise spans many quanta of its signal sends two identical samples in a row
+#: with a chance P ≈ q / (2 σ √π) (the difference of two samples, σ√2, falling within one quantum
+#: q); a run of n identical samples, P^(n−1), is taken for a frozen sensor where that is below
+#: this (``_frozen_samples``).
+FROZEN_CHANCE = 1e-12
+#: ... and never before this many identical samples (100 ms at the reference IMU's 10 ms): a real
+#: sensor several times quieter than its stated noise then still repeats this long less than once
+#: in hundreds of hours, and a value frozen this briefly moves β̂ little.
+FROZEN_MIN_SAMPLES = 10
+#: A sensor that repeats with a chance above this per sample (noise below a quantum: a hand-wheel
+#: angle held still) is not tested for freezing.
+FROZEN_MAX_REPEAT_CHANCE = 0.5
 
 # Estimator state ``st``.
 S_T_PREV = 0  #: [s] time of the previous step (NaN before the first)
@@ -206,7 +219,9 @@ S_STEP_RAW = 108  #: [SI] (5) last sample received, passed or not
 S_STEP_RAW_T = 113  #: [s] (5) its receive time
 S_STEP_BAD = 118  #: (5) 1 while the newest sample is the one that failed
 S_STEP_FAULTS = 123  #: number of samples of ``STEP_SLOTS`` that failed
-N_ST = 124
+S_STEP_REPEAT = 124  #: (5) how many samples in a row of each of ``STEP_SLOTS`` equal the one before
+S_FROZEN_FAULTS = 129  #: number of times one of ``STEP_SLOTS`` froze (``EC_FROZEN_N`` samples alike)
+N_ST = 130
 
 
 @njit(cache=True)
@@ -240,13 +255,19 @@ def _input_validity(values, t_rx, t, inp, valid):
 @njit(cache=True)
 def _step_check(values, t_rx, inp, ec, st, valid, bits):
     """``valid`` and the INPUT_VALID bitmask ``bits`` with each of ``STEP_SLOTS`` invalid while its
-    newest sample is one that stepped faster than the car can (returned: the new bitmask).
+    newest sample is one that stepped faster than the car can, or while it is frozen (returned:
+    the new bitmask).
 
     A new sample passes when it lies within rate · max(Δt, its cycle) + ``STEP_SIGMAS`` √2 σ
     of the last sample that passed, Δt between their receive times (the cycle guards against
     stamps bunched by a stalled host), or of the sample before it when that one failed: two
     samples that agree are a level the car is at, so a level is never refused for good. Without
-    a passed sample in the timeout, any valid sample passes."""
+    a passed sample in the timeout, any valid sample passes.
+
+    A slot is frozen from the ``EC_FROZEN_N``-th sample in a row identical to the one before
+    until a different sample arrives: its noise makes that run a near impossibility for a live
+    sensor (``FROZEN_CHANCE``), while a stuck one sends it with a running counter and in range,
+    past every other check."""
     for j in range(len(STEP_SLOTS)):
         s = STEP_SLOTS[j]
         if valid[s] > 0.5 and t_rx[s] != st[S_STEP_RAW_T + j]:
@@ -261,6 +282,9 @@ def _step_check(values, t_rx, inp, ec, st, valid, bits):
             if not ok and st[S_STEP_BAD + j] > 0.5:
                 t_raw = st[S_STEP_RAW_T + j]
                 ok = abs(v - st[S_STEP_RAW + j]) <= rate * max(t_rx[s] - t_raw, cycle) + noise
+            st[S_STEP_REPEAT + j] = st[S_STEP_REPEAT + j] + 1.0 if v == st[S_STEP_RAW + j] else 0.0
+            if st[S_STEP_REPEAT + j] + 1.0 == ec[EC_FROZEN_N + j]:
+                st[S_FROZEN_FAULTS] += 1.0
             st[S_STEP_RAW + j] = v
             st[S_STEP_RAW_T + j] = t_rx[s]
             st[S_STEP_BAD + j] = 0.0 if ok else 1.0
@@ -269,7 +293,9 @@ def _step_check(values, t_rx, inp, ec, st, valid, bits):
                 st[S_STEP_ACC_T + j] = t_rx[s]
             else:
                 st[S_STEP_FAULTS] += 1.0
-        if valid[s] > 0.5 and st[S_STEP_BAD + j] > 0.5:
+        frozen_n = ec[EC_FROZEN_N + j]
+        frozen = frozen_n > 0.0 and st[S_STEP_REPEAT + j] + 1.0 >= frozen_n
+        if valid[s] > 0.5 and (st[S_STEP_BAD + j] > 0.5 or frozen):
             valid[s] = 0.0
             bits -= 2.0**s
     return bits
@@ -531,9 +557,24 @@ def input_table(timeouts_s: np.ndarray, mapped: np.ndarray) -> np.ndarray:
     return inp
 
 
-def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.ndarray:
+def _frozen_samples(sigma: float, quantum: float) -> int:
+    """Identical samples in a row that make a sensor of noise ``sigma`` and resolution ``quantum``
+    [both SI] frozen (``FROZEN_CHANCE``); 0 (not tested) when either is unknown or the noise is
+    too small against the quantum to tell a held value from a frozen one."""
+    if not (sigma > 0.0 and quantum > 0.0 and math.isfinite(quantum)):
+        return 0
+    repeat = quantum / (2.0 * sigma * math.sqrt(math.pi))
+    if repeat > FROZEN_MAX_REPEAT_CHANCE:
+        return 0
+    return max(FROZEN_MIN_SAMPLES, 1 + math.ceil(math.log(FROZEN_CHANCE) / math.log(repeat)))
+
+
+def estimator_constants(cfg: Config, params: np.ndarray | None = None,
+                        quanta_si: np.ndarray | None = None) -> np.ndarray:
     """Constants vector ``ec`` (layout ``EC_*``) from the config and its vehicle parameters
-    (``models.params.vehicle_params``; computed here when not given)."""
+    (``models.params.vehicle_params``; computed here when not given). ``quanta_si`` (N_SLOTS,) is
+    each slot's resolution in SI (``io.codec.InputDecoder.quanta_si``); without it, or with
+    ``friction.frozen_sensor_check`` off, no slot is tested for freezing."""
     ec = np.zeros(N_EC)
     ec[EC_PERIOD] = cfg.loop.period_s
     ec[EC_DT_MAX] = DT_MAX_PERIODS * cfg.loop.period_s
@@ -574,6 +615,11 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None) -> np.nda
     sigmas = np.array((cfg.friction.yaw_rate_noise_rad_s, cfg.friction.lateral_accel_noise_m_s2,
                        cfg.friction.lateral_accel_noise_m_s2, ANGLE_NOISE_RAD, ANGLE_NOISE_RAD))
     ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = STEP_SIGMAS * math.sqrt(2.0) * sigmas
+    if quanta_si is not None and cfg.friction.frozen_sensor_check:
+        # Only the IMU's noise is stated; the steering angles' σ is their resolution (held still,
+        # they repeat), so they are not tested.
+        for j in range(3):
+            ec[EC_FROZEN_N + j] = _frozen_samples(float(sigmas[j]), float(quanta_si[STEP_SLOTS[j]]))
     ec[EC_STEP_CYCLE:EC_STEP_CYCLE + 5] = (cfg.friction.imu_period_s, cfg.friction.imu_period_s,
                                            cfg.friction.imu_period_s, cfg.sideslip.steering_period_s,
                                            cfg.sideslip.rear_steer_period_s)

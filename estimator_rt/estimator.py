@@ -187,6 +187,9 @@ class Estimator:
     mapped : ndarray of bool, shape (N_SLOTS,)
         Per input slot, whether the signal map provides it. An unmapped rear-wheel angle is
         δ2 = 0 and an unmapped drive torque is 0 (known defaults), not invalid inputs.
+    quanta_si : ndarray, shape (N_SLOTS,), optional
+        Per input slot, its signal's resolution in SI (the codec's ``InputDecoder.quanta_si``):
+        with it, the IMU slots are tested for a frozen sensor (``conditioning._step_check``).
 
     Attributes
     ----------
@@ -196,7 +199,8 @@ class Estimator:
     friction : FrictionPF
     """
 
-    def __init__(self, cfg: Config, timeouts_s: np.ndarray, mapped: np.ndarray):
+    def __init__(self, cfg: Config, timeouts_s: np.ndarray, mapped: np.ndarray,
+                 quanta_si: np.ndarray | None = None):
         self.cfg = cfg
         self.params = vehicle_params(cfg.vehicle)
         self.sideslip = make_sideslip(cfg, self.params)
@@ -210,7 +214,7 @@ class Estimator:
         self._ab = abd.new_state()
         self._axle_lower = np.zeros(2)
         self._inp = cond.input_table(timeouts_s, mapped)
-        self._ec = cond.estimator_constants(cfg, self.params)
+        self._ec = cond.estimator_constants(cfg, self.params, quanta_si)
         self._st = cond.new_state()
         self._valid = np.zeros(N_SLOTS)
         self._dt = np.zeros(1)

@@ -191,7 +191,7 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
     inputs, e.g. for the residuals behind the sideslip weights, ``limit_study``).
     """
     decoder = InputDecoder(cfg)
-    estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
+    estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
     state = InputState()
     period = cfg.loop.period_s
     jump_s = stamp_jump_s(decoder, period)

@@ -125,7 +125,7 @@ class FuzzRig:
         dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         self.decoder = InputDecoder(cfg, dbcs)
         self.encoder = OutputEncoder(cfg, dbcs)
-        self.estimator = Estimator(cfg, self.decoder.timeouts_s, self.decoder.mapped)
+        self.estimator = Estimator(cfg, self.decoder.timeouts_s, self.decoder.mapped, self.decoder.quanta_si)
         self.state = InputState()
         self.status = new_status()
         self.period_s = cfg.loop.period_s
@@ -305,30 +305,98 @@ def with_wrong_sample(cfg: Config, frames: Sequence[can.Message], message: str, 
     carrying ``signal`` = ``value`` (DBC unit), re-sealed with its own counter; and that frame's
     stamp."""
     msg = find_message(load_dbcs(cfg.dbc, cfg.source), message)[1]
-    sig = msg.get_signal_by_name(signal)
     t0 = frames[0].timestamp
     i = next(i for i, m in enumerate(frames) if m.arbitration_id == msg.frame_id and m.timestamp - t0 >= t_s)
-    old = frames[i]
-    raw = msg.decode(bytes(old.data), scaling=False, decode_choices=False)
+    out = list(frames)
+    out[i] = _resealed(msg, frames[i], signal, value)
+    return out, frames[i].timestamp
+
+
+def _resealed(msg, frame: can.Message, signal: str, value: float) -> can.Message:
+    """``frame`` of DBC message ``msg`` with ``signal`` = ``value`` (DBC unit), sealed again with its
+    own counter."""
+    sig = msg.get_signal_by_name(signal)
+    raw = msg.decode(bytes(frame.data), scaling=False, decode_choices=False)
     raw[signal] = int(round((value - float(sig.offset)) / float(sig.scale)))
     data = bytearray(msg.encode(raw, scaling=False, strict=False))
     seal(data, data[1] & 0x0F)
+    return can.Message(timestamp=frame.timestamp, arbitration_id=frame.arbitration_id, data=bytes(data),
+                       is_extended_id=frame.is_extended_id, channel=frame.channel)
+
+
+#: [s] When the stuck signals freeze, in log time from start (steady_cornering: its a_y still rising).
+STUCK_T_S = 4.0
+#: Signals held at one value behind a live sender, (message, signal): the IMU's, which the frozen test
+#: covers, and the hand-wheel angle, which it cannot (its noise is below its resolution).
+STUCK_SIGNALS = (("IMU_Data", "AccelY"), ("IMU_Data", "YawRate"), ("IMU_Data", "AccelX"),
+                 ("SteeringAngle", "SteeringWheelAngle"))
+
+
+def with_stuck_signal(cfg: Config, frames: Sequence[can.Message], message: str, signal: str,
+                      t_s: float) -> tuple[list[can.Message], float]:
+    """``frames`` with ``signal`` of ``message`` held from its first frame at or after ``t_s`` (log
+    time from start) at that frame's value, every frame re-sealed with its own counter: a stuck
+    sensor behind a live sender; and that frame's stamp."""
+    msg = find_message(load_dbcs(cfg.dbc, cfg.source), message)[1]
+    t0 = frames[0].timestamp
     out = list(frames)
-    out[i] = can.Message(timestamp=old.timestamp, arbitration_id=old.arbitration_id, data=bytes(data),
-                         is_extended_id=old.is_extended_id, channel=old.channel)
-    return out, old.timestamp
+    held = None
+    for i, m in enumerate(frames):
+        if m.arbitration_id != msg.frame_id or m.timestamp - t0 < t_s:
+            continue
+        if held is None:
+            held = msg.decode(bytes(m.data), decode_choices=False)[signal], m.timestamp
+        out[i] = _resealed(msg, m, signal, held[0])
+    if held is None:
+        raise ValueError(f"no {message} frame at or after {t_s} s")
+    return out, held[1]
 
 
-def fault_counts(estimator: Estimator) -> tuple[int, int, int]:
+def stuck_sensor(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
+                 t_s: float) -> dict:
+    """Replay ``frames`` with ``signal`` stuck from ``t_s`` on (``with_stuck_signal``), against the
+    simulator's ``truth``.
+
+    Returns ``detected_s``, the time from the freeze to the first tick with the signal's slot
+    invalid (NaN if never); and for the stuck and the undisturbed replay (``_stuck`` / ``_clean``)
+    over the ticks after the freeze: ``sideslip_valid_*``, the share with the sideslip output
+    valid, and ``beta_err_max_*_deg``, the largest |β̂ − β| over those valid ticks; ``faults``
+    (``fault_counts``) and ``violations`` of the stuck replay.
+    """
+    from .offline import replay
+
+    stuck, t_stuck = with_stuck_signal(cfg, frames, message, signal, t_s)
+    sources = InputDecoder(cfg).slot_sources.items()
+    slot = next(s for s, src in sources if (src.message, src.signal) == (message, signal))
+    out: dict = {"signal": signal}
+    for name, run in (("clean", frames), ("stuck", stuck)):
+        replayed = {}
+        res = replay(run, cfg, on_step=lambda est, _t, replayed=replayed: replayed.setdefault("est", est))
+        after = res.t_s >= t_stuck
+        o = res.outputs[after]
+        valid = o[:, Out.SIDESLIP_VALID] > 0.5
+        beta = np.interp(res.t_s[after][valid], truth["t_s"], truth["beta_rad"])
+        err = np.degrees(np.abs(o[valid, Out.BETA] - beta))
+        out[f"sideslip_valid_{name}"] = float(valid.mean())
+        out[f"beta_err_max_{name}_deg"] = float(err.max()) if err.size else 0.0
+    bit_off = (o[:, Out.INPUT_VALID].astype(np.int64) >> slot & 1) == 0
+    out["detected_s"] = float(res.t_s[after][bit_off][0] - t_stuck) if bit_off.any() else math.nan
+    out["faults"] = fault_counts(replayed["est"])
+    out["violations"] = int(sum(output_violations(row) for row in res.outputs))
+    return out
+
+
+def fault_counts(estimator: Estimator) -> tuple[int, int, int, int]:
     """(wheel-force faults seen, all wheels; steps of the prefiltered r no car can make; samples
-    of a_x, a_y, r or a steering angle refused for their step), ``friction_pf``,
-    ``axle_bound`` and ``conditioning._step_check``."""
-    from .conditioning import S_STEP_FAULTS
+    of a_x, a_y, r or a steering angle refused for their step; times a_x, a_y or r froze),
+    ``friction_pf``, ``axle_bound`` and ``conditioning._step_check``."""
+    from .conditioning import S_FROZEN_FAULTS, S_STEP_FAULTS
     from .filters.axle_bound import AB_R_IMPLAUSIBLE
     from .filters.friction_pf import EF_IMPLAUSIBLE
 
+    st = estimator.conditioning_state
     return (int(estimator.friction.est[:, EF_IMPLAUSIBLE].sum()), int(estimator._ab[AB_R_IMPLAUSIBLE]),
-            int(estimator.conditioning_state[S_STEP_FAULTS]))
+            int(st[S_STEP_FAULTS]), int(st[S_FROZEN_FAULTS]))
 
 
 def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
@@ -392,7 +460,7 @@ def flood(cfg: Config, seconds: float, rate_hz: float = 4000.0, channel: str = "
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     dbcs = load_dbcs(cfg.dbc, cfg.source)
     decoder, encoder = InputDecoder(cfg, dbcs), OutputEncoder(cfg, dbcs)
-    est = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
+    est = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
     link = BusLink(bus_cfg, decoder.can_filters)
     loop = Loop(cfg, est, decoder, encoder, link)
     loop.warm_up()
@@ -583,7 +651,7 @@ def _corrupt_filters(cfg: Config, frames: Sequence[can.Message], t_corrupt_s: fl
     from .filters.sideslip_pf import E_REINIT
 
     dec = InputDecoder(cfg)
-    est = Estimator(cfg, dec.timeouts_s, dec.mapped)
+    est = Estimator(cfg, dec.timeouts_s, dec.mapped, dec.quanta_si)
     state = InputState()
     t0 = frames[0].timestamp
     span = frames[-1].timestamp - t0
@@ -680,7 +748,21 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                      f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); β off the "
                      f"clean replay by at most {w['beta_off_deg']:.3f}°, sideslip invalid "
                      f"{w['sideslip_invalid_ticks']} ticks; faults seen (wheel force, yaw-rate "
-                     f"steps, input steps) {w['faults_wrong']}; violations {w['violations_wrong']}"))
+                     f"steps, input steps, frozen) {w['faults_wrong']}; violations {w['violations_wrong']}"))
+    say("simulating steady_cornering")
+    corner = simulate("steady_cornering", cfg.vehicle, work_dir / "sim", seed=0, noise=True)
+    corner_frames, corner_truth = list(read_log(corner.log_path)), read_csv(corner.truth_path)
+    for message, signal in STUCK_SIGNALS:
+        say(f"stuck {signal}")
+        w = stuck_sensor(cfg, corner_frames, corner_truth, message, signal, STUCK_T_S)
+        res.setdefault("stuck_signals", []).append(w)
+        rows.append((f"{signal} stuck from {STUCK_T_S:g} s (steady_cornering)",
+                     "held behind a live sender: sealed, counter running, inside the DBC range",
+                     f"slot invalid after {_fmt_s(w['detected_s'])}; after it sideslip valid "
+                     f"{w['sideslip_valid_stuck']:.1%} (clean {w['sideslip_valid_clean']:.1%}), β error "
+                     f"on valid ticks at most {w['beta_err_max_stuck_deg']:.3f}° (clean "
+                     f"{w['beta_err_max_clean_deg']:.3f}°); faults seen {w['faults']}; "
+                     f"violations {w['violations']}"))
     say("filter corruption")
     cf = _corrupt_filters(cfg, frames, 2.5)
     res["corruption"] = cf

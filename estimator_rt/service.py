@@ -120,7 +120,7 @@ def run(cfg: Config, *, interface: str | None = None, channel: str | None = None
     long = frames_needing_fd(cfg, decoder.dbcs, encoder.frames)
     if long and not bus_cfg.fd:
         raise ConfigError(str(cfg.source), "bus.fd", f"{', '.join(long)} longer than 8 bytes: needs fd: true")
-    estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped)
+    estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
     link = BusLink(bus_cfg, decoder.can_filters)
     notifier = notifier or Notifier()
     loop = Loop(cfg, estimator, decoder, encoder, link)

@@ -13,11 +13,12 @@ cycle is two comparisons while nothing is held.
 Lines. For each mapped input slot, on each change of its bit in ``Out.INPUT_VALID``: the slot, its
 message and signal, and why (``slot_reason``: no frame yet, timed out, outside the DBC range,
 outside the plausible range ``conditioning.SLOT_LIMITS``; else ``_step_reason``: a sample that
-stepped faster than the car can, ``conditioning._step_check``). A time-out also counts the frames of
-its message that the decoder dropped since the slot was last valid (too short, checksum, counter),
-which is how a dropped frame makes a slot invalid. A slot still invalid ``STARTUP_S`` after the
-first status cycle, never having been valid, is reported then (a sender that is off or a wrong
-signal map), instead of one line per slot at the first tick, when most have not arrived yet.
+stepped faster than the car can, or a frozen sensor, ``conditioning._step_check``). A time-out
+also counts the frames of its message that the decoder dropped since the slot was last valid
+(too short, checksum, counter), which is how a dropped frame makes a slot invalid. A slot still
+invalid ``STARTUP_S`` after the first status cycle, never having been valid, is reported then (a
+sender that is off or a wrong signal map), instead of one line per slot at the first tick, when
+most have not arrived yet.
 
 For the sideslip output and each wheel's friction output, on each change: the invalid inputs it
 needs, else the speed, else the filter. The friction gate opens only while a wheel slips under a
@@ -234,9 +235,14 @@ class ValidityLog:
             return None
         j = cond.STEP_SLOTS.index(s)
         st, ec = self._estimator.conditioning_state, self._estimator.conditioning_constants
+        unit = _UNITS[Slot(s)]
+        frozen_n = ec[cond.EC_FROZEN_N + j]
+        if frozen_n > 0.0 and st[cond.S_STEP_REPEAT + j] + 1.0 >= frozen_n:
+            return (f"frozen: {st[cond.S_STEP_REPEAT + j] + 1.0:.0f} samples in a row at exactly "
+                    f"{st[cond.S_STEP_RAW + j]:.4g} {unit}, which its stated noise makes a chance below "
+                    f"{cond.FROZEN_CHANCE:.0e} (a stuck sensor; not used until it changes)")
         if not st[cond.S_STEP_BAD + j] > 0.5:
             return None
-        unit = _UNITS[Slot(s)]
         ms = (st[cond.S_STEP_RAW_T + j] - st[cond.S_STEP_ACC_T + j]) * 1e3
         return (f"implausible step: {st[cond.S_STEP_RAW + j]:.4g} {unit}, {ms:.0f} ms after "
                 f"{st[cond.S_STEP_ACC + j]:.4g} {unit}; the car changes it by at most "

@@ -249,6 +249,52 @@ def test_bunched_imu_stamps_are_no_step():
         assert (valid[Slot.ACCEL_Y] == 1.0) == ok and (st[cond.S_STEP_BAD + j] == 0.0) == ok
 
 
+@pytest.mark.parametrize("sigma, quantum, n", [
+    (0.0173, 0.001, cond.FROZEN_MIN_SAMPLES),  # the reference IMU's a_y: 8 by chance alone, 10 at least
+    (0.0173, 0.01, 17),  # a 0.01 m/s² signal (VW's): P = 0.163 per sample, 0.163^16 < 1e-12
+    (0.0173, 0.1, 0),  # noise under a quantum: a held value repeats, nothing to tell
+    (0.0, 0.001, 0),  # no stated noise
+    (0.0173, math.nan, 0),  # resolution unknown
+])
+def test_frozen_samples_follow_the_noise_over_the_resolution(sigma, quantum, n):
+    assert cond._frozen_samples(sigma, quantum) == n
+
+
+def test_an_imu_sample_repeated_exactly_is_a_frozen_sensor():
+    """With the slots' resolutions given, a_y repeating one value exactly is invalid from its
+    FROZEN_MIN_SAMPLES-th sample and valid at the next different one; the hand-wheel angle, whose
+    noise is below its resolution, may repeat for ever; without resolutions nothing is tested."""
+    quanta = np.full(N_SLOTS, 0.001)
+    quanta[Slot.YAW_RATE] = math.radians(0.005)
+    quanta[Slot.STEERING_WHEEL_ANGLE] = math.radians(0.1)
+    inp = cond.input_table(TIMEOUTS, ALL)
+    j = cond.STEP_SLOTS.index(Slot.ACCEL_Y)
+    for with_quanta in (True, False):
+        ec = cond.estimator_constants(CFG, PV, quanta if with_quanta else None)
+        st = cond.new_state()
+        values, t_rx = np.zeros(N_SLOTS), np.zeros(N_SLOTS)
+        ay_ok, wheel_ok = [], []
+        for i in range(40):
+            values[Slot.ACCEL_Y] = 2.0 if 10 <= i < 30 else 2.0 + 0.01 * (1 + i % 2)
+            values[Slot.STEERING_WHEEL_ANGLE] = 0.1
+            values[Slot.YAW_RATE] = values[Slot.ACCEL_X] = 0.01 * (i % 3)
+            t_rx[:] = 1.0 + 0.01 * i
+            valid = np.ones(N_SLOTS)
+            cond._step_check(values, t_rx, inp, ec, st, valid, 0.0)
+            ay_ok.append(valid[Slot.ACCEL_Y] == 1.0)
+            wheel_ok.append(valid[Slot.STEERING_WHEEL_ANGLE] == 1.0)
+            if i == 35:  # a repeated tick without a new sample changes nothing
+                cond._step_check(values, t_rx, inp, ec, st, valid, 0.0)
+        assert all(wheel_ok)
+        if with_quanta:
+            frozen = [i for i, ok in enumerate(ay_ok) if not ok]
+            assert frozen == list(range(10 + cond.FROZEN_MIN_SAMPLES - 1, 30))
+            assert st[cond.S_FROZEN_FAULTS] == 1
+        else:
+            assert all(ay_ok) and st[cond.S_FROZEN_FAULTS] == 0
+    assert st[cond.S_STEP_REPEAT + j] == 0
+
+
 def test_fixed_mu_used_counts_only_the_mu_the_model_reads():
     """A μ-split front axle: FL confident at 0.4, FR's own bound far above it, so FR's wheel grip
     is the fixed μ while the axle μ is FL's 0.4 (a helper's review). The peaked model reads FR's
@@ -745,3 +791,25 @@ def test_mu_floor_takes_the_track_moment_into_the_axle_split():
     assert want[0] > naive.sideslip_mu_used((0.1, 0.1), cfg.sideslip.mu_floor_margin, without, PV)[0]
     assert out[-1, Out.MU_FRONT_USED] == pytest.approx(want[0], rel=1e-12)
     assert out[-1, Out.MU_REAR_USED] == pytest.approx(want[1], rel=1e-12)
+
+
+@pytest.mark.parametrize("prefix, size", [("S_", cond.N_ST), ("EC_", cond.N_EC)])
+def test_state_and_constant_layouts_do_not_overlap(prefix, size):
+    """Each ``S_*`` / ``EC_*`` index owns as many entries as its comment's "(k)" says (1 without):
+    numba does not check bounds, so an entry written past the end of ``st`` corrupted memory
+    (it happened while the frozen-sensor state was added)."""
+    import inspect
+    import re
+
+    owned = {}
+    for line in inspect.getsource(cond).splitlines():
+        m = re.match(rf"^({prefix}[A-Z0-9_]+) = (\d+)\s+#: (?:\[[^\]]*\] )?(?:\((\d+)\))?", line)
+        if m:
+            owned[m.group(1)] = (int(m.group(2)), int(m.group(3) or 1))
+    assert len(owned) > 20
+    seen = {}
+    for name, (start, n) in owned.items():
+        for i in range(start, start + n):
+            assert i < size, f"{name} reaches {i}, past the layout's size {size}"
+            assert i not in seen, f"{name} and {seen[i]} share entry {i}"
+            seen[i] = name

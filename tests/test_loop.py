@@ -103,8 +103,9 @@ class FakeBus:
 class TimedEstimator(Estimator):
     """The real estimator, plus fake CPU cost, injected slow steps and a record of every tick."""
 
-    def __init__(self, cfg, decoder, clock, slow=None, keep_outputs=False, record=True):
-        super().__init__(cfg, decoder.timeouts_s, decoder.mapped)
+    def __init__(self, cfg, decoder, clock, slow=None, keep_outputs=False, record=True, frozen_check=False):
+        # The fake buses' IMU frames repeat one value: without the quanta no slot is tested for it.
+        super().__init__(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si if frozen_check else None)
         self.record = record
         self.clock = clock
         self.slow = slow or {}
@@ -126,10 +127,11 @@ class TimedEstimator(Estimator):
         return out
 
 
-def make_loop(clock, buses, cfg=CFG, slow=None, keep_outputs=False, housekeeping=None, record=True):
+def make_loop(clock, buses, cfg=CFG, slow=None, keep_outputs=False, housekeeping=None, record=True,
+              frozen_check=False):
     """Loop over fake buses: the first from ``buses`` at open, the next at each reopen."""
     decoder, encoder = load_codec(cfg)
-    est = TimedEstimator(cfg, decoder, clock, slow, keep_outputs, record)
+    est = TimedEstimator(cfg, decoder, clock, slow, keep_outputs, record, frozen_check)
     opened = []
 
     def opener(_cfg, _filters):

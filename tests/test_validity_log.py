@@ -120,6 +120,32 @@ def test_a_sample_stepping_faster_than_the_car_can_names_the_step(caplog):
     assert len(lines(caplog, "input accel_y (IMU_Data.AccelY) valid after", logging.INFO)) == 1
 
 
+def test_a_frozen_sensor_is_named_and_valid_again_when_it_moves(caplog):
+    """AccelY repeats 2.0 m/s² exactly from frame 20 to 49 while yaw rate and a_x keep moving: from
+    its tenth identical sample (cond.FROZEN_MIN_SAMPLES) the slot is invalid, and valid again at
+    the first sample that differs."""
+    clock = FakeClock()
+    t0 = clock.t
+    frames = []
+    for i in range(80):
+        noise = 0.01 * (i % 7)
+        ay = 2.0 if 20 <= i < 50 else 2.0 + noise
+        moving = {"YawRate": 1.0 + noise, "AccelX": noise, "AccelY": ay}
+        data = IMU.encode({s.name: 0 for s in IMU.signals} | moving)
+        t = t0 + 5_000_000 + i * 10_000_000
+        frames.append((t, can.Message(timestamp=t * 1e-9, arbitration_id=IMU.frame_id, data=data,
+                                      is_extended_id=False)))
+    loop, _est, _ = make_loop(clock, [FakeBus(clock, frames, record=False)], record=False, frozen_check=True)
+    with caplog.at_level(logging.DEBUG, logger=LOGGER):
+        loop.run(max_cycles=200)
+    warnings = [r.getMessage() for r in lines(caplog, "input ", logging.WARNING)]
+    assert [w for w in warnings if "frozen" in w] == [
+        "input accel_y (IMU_Data.AccelY) invalid: frozen: 10 samples in a row at exactly 2 m/s², which its "
+        "stated noise makes a chance below 1e-12 (a stuck sensor; not used until it changes)"]
+    # frozen from frame 29 (its tenth 2.0, counting frame 20's) to frame 50
+    assert len(lines(caplog, "input accel_y (IMU_Data.AccelY) valid after 0.2", logging.INFO)) == 1
+
+
 def test_slot_reason_follows_the_tests_of_input_validity():
     decoder, _ = load_codec(CFG)
     inp = cond.input_table(decoder.timeouts_s, decoder.mapped)

@@ -134,7 +134,7 @@ class CycleBench:
         if sideslip_particles is not None:
             ss = dataclasses.replace(cfg.sideslip, particles=sideslip_particles)
             cfg = dataclasses.replace(cfg, sideslip=ss)
-        est = Estimator(cfg, self.decoder.timeouts_s, self.decoder.mapped)
+        est = Estimator(cfg, self.decoder.timeouts_s, self.decoder.mapped, self.decoder.quanta_si)
         state = InputState()
         decode, step, encode = self.decoder.decode, est.step, self.encoder.encode
         rx, tx, msgs, views, status = self.rx, self.tx, self.out_messages, self.out_views, self.status

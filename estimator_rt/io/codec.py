@@ -181,6 +181,8 @@ class InputDecoder:
         self.dbcs = tuple(dbcs) if dbcs is not None else load_dbcs(cfg.dbc, cfg.source)
         self.timeouts_s = np.full(N_SLOTS, np.inf)
         self.mapped = np.zeros(N_SLOTS, dtype=bool)
+        #: Per slot, the resolution of its signal in SI (|DBC scale × factor|); NaN where unmapped.
+        self.quanta_si = np.full(N_SLOTS, np.nan)
         self._counts = np.zeros(k.N_COUNTERS + N_SLOTS, dtype=np.int64)
         self.counters = self._counts[: k.N_COUNTERS]
         self.out_of_range = self._counts[k.N_COUNTERS :]
@@ -201,6 +203,7 @@ class InputDecoder:
             groups.setdefault(gk, (dbc, msg, []))[2].append((slot, scfg, sig, sign_sig))
             self.timeouts_s[slot] = scfg.timeout_s
             self.mapped[slot] = True
+            self.quanta_si[slot] = abs(scfg.factor * float(sig.scale))
 
         checks = self._check_rows(cfg, groups)
         rows_i, rows_f = [], []
