@@ -166,5 +166,5 @@ realtime:
   lock_memory: true
   timer_slack_ns: 1000             # 1 us instead of the kernel's 50 us default
   gc_freeze: true
-  gc_interval_s: 1.0               # a generation-0/1 collection costs ~0.1 ms; once a second in slack
+  gc_interval_s: 1.0               # a full collection over the unfrozen objects costs ~0.1 ms; once a second in slack
   numba_cache_dir: null            # the systemd unit sets NUMBA_CACHE_DIR to its CacheDirectory

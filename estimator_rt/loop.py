@@ -14,7 +14,8 @@ Deadlines are ``t0 + k·period`` on the clock's monotonic nanoseconds, so a late
 shifts the schedule. When the loop wakes more than a period late (this machine's VM stalls for
 20–250 ms several times a minute), the deadlines it slept through are *missed*: counted, never
 replayed in a burst, and the tick runs for the newest due deadline. Each cycle records its
-lateness (wall clock behind the deadline) and the thread CPU time of the whole cycle — drain,
+lateness (wall clock behind the deadline when the step starts: the wake-up's delay plus the
+drain of the queued frames) and the thread CPU time of the whole cycle — drain,
 decode, step, encode, send, housekeeping — into preallocated rings; EST_Status carries the max
 and p99 of the CPU time over the last ``loop.stats_window_s``, because on a VM the lateness says
 more about the host than about the code, and the CPU time is what a budget is judged on.
@@ -469,4 +470,8 @@ class Loop:
             self.cycles += 1
             k += 1
             if self._stop or (max_cycles is not None and self.cycles >= max_cycles):
+                try:
+                    vlog.flush(t_tick, final=True)
+                except Exception:
+                    self._validity_log_failed()
                 return

@@ -104,7 +104,9 @@ def run(cfg: Config, *, interface: str | None = None, channel: str | None = None
     ConfigError, CodecError
         Bad config, DBC or signal map (exit code 2 in the CLI).
     BusError
-        The bus does not open (exit code 1).
+        The bus cannot be opened as configured (exit code 1): an interface python-can does not
+        know or lacks the driver package for. An interface that is not there yet (a missing can0,
+        an adapter not plugged in) is not an error: the service starts without it and retries.
     """
     bus_cfg = dataclasses.replace(cfg.bus, interface=interface or cfg.bus.interface,
                                   channel=channel or cfg.bus.channel)
@@ -128,7 +130,7 @@ def run(cfg: Config, *, interface: str | None = None, channel: str | None = None
     t = time.perf_counter()
     loop.warm_up()
     log.info("warm-up %.2f s (numba cache: %s)", time.perf_counter() - t, cache_dir or "numba default")
-    link.open()
+    link.open(retry_if_absent=True)
     try:
         done = apply_realtime(cfg.realtime)
         if cfg.realtime.gc_freeze:

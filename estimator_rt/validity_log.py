@@ -341,10 +341,11 @@ class ValidityLog:
         self._win_t[key] = t_s
         self._win_n[key] = 1
 
-    def flush(self, t_s: float) -> None:
+    def flush(self, t_s: float, final: bool = False) -> None:
         """For each key whose window has passed with changes held back: its newest line, and how
         many were not logged; the first call also starts the ``STARTUP_S`` report. Called every
-        status cycle."""
+        status cycle, and with ``final`` when the loop stops: then every key with changes held
+        back is logged whatever its window, so the log ends on the state the loop stopped in."""
         if self._report_at is None:
             self._report_at = t_s + STARTUP_S
         elif t_s >= self._report_at:
@@ -355,5 +356,5 @@ class ValidityLog:
         if self._n_held == 0:
             return
         for key in range(N_KEYS):
-            if self._held[key] and t_s - self._win_t[key] >= WINDOW_S:
+            if self._held[key] and (final or t_s - self._win_t[key] >= WINDOW_S):
                 self._log_held(key, t_s)

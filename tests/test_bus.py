@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import logging
 import time
 from pathlib import Path
 
@@ -17,7 +18,14 @@ import pytest
 
 from estimator_rt.config import BusConfig, load_config
 from estimator_rt.errors import BusError
-from estimator_rt.io.bus import CAN_ERR_BUSOFF, BusFault, BusLink, frames_needing_fd, open_bus
+from estimator_rt.io.bus import (
+    CAN_ERR_BUSOFF,
+    ERROR_FRAMES_PER_RECV,
+    BusFault,
+    BusLink,
+    frames_needing_fd,
+    open_bus,
+)
 from estimator_rt.io.codec import load_codec
 from estimator_rt.io.dbc import load_dbcs
 
@@ -152,13 +160,14 @@ def test_error_frames_tx_full_and_send_failures_have_their_own_faults():
     clock = Clock()
     busoff = can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=bytes(8))
     other = can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8))
-    bus = ScriptedBus(rx=[busoff, other],
+    bus = ScriptedBus(rx=[busoff],
                       tx=[can.CanOperationError("Transmit buffer full"),
                           can.CanOperationError("Failed to transmit: No buffer space", errno.ENOBUFS),
                           can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)])
     link = BusLink(BusConfig(), opener=lambda *_: bus, clock=clock)
     link.open()
     assert link.recv(0.004) is None and link.fault(clock.t) == BusFault.BUS_OFF
+    bus.rx.append(other)
     assert link.recv(0.004) is None and link.last_fault == BusFault.ERROR_FRAME
     assert link.is_open and link.errors == 2  # the kernel restarts a bus-off controller itself
     assert not link.send(_frame(0x300)) and link.last_fault == BusFault.TX_QUEUE_FULL and link.is_open
@@ -184,3 +193,111 @@ def test_frames_needing_fd(tmp_path):
     _, encoder = load_codec(CFG)
     assert frames_needing_fd(cfg, dbcs, encoder.frames) == ["Big"]
     assert frames_needing_fd(CFG, load_dbcs(CFG.dbc), encoder.frames) == []
+
+
+def test_error_frames_do_not_end_the_drain_of_the_frames_behind_them():
+    """An error frame used to read as "nothing queued", so the loop's drain stopped at each one and
+    under an error storm (3 per 4 ms against IMU frames every 10 ms) the backlog grew by ~570 frames
+    a second and the inputs timed out (a reviewing helper's experiment). Now recv reads past them."""
+    clock = Clock()
+    err = can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8))
+    data = _frame(0x130)
+    bus = ScriptedBus(rx=[err, err, err, data, *[err] * (ERROR_FRAMES_PER_RECV + 1)])
+    link = BusLink(BusConfig(), opener=lambda *_: bus, clock=clock)
+    link.open()
+    assert link.recv(0.0) is data and link.errors == 3
+    # A storm longer than one recv reads gives the loop its tick back, and the rest comes next call.
+    assert link.recv(0.0) is None and link.errors == 3 + ERROR_FRAMES_PER_RECV
+    assert link.recv(0.0) is None and link.errors == 4 + ERROR_FRAMES_PER_RECV and link.is_open
+
+
+def test_each_kind_of_fault_is_logged_once_however_they_interleave(caplog):
+    """Error frames every cycle with every send refused (no ACK) alternated the held fault between
+    ERROR_FRAME and TX_QUEUE_FULL and logged two warnings per cycle, 500 in a second."""
+    clock = Clock()
+    err = can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8))
+    full = can.CanOperationError("Failed to transmit: No buffer space", errno.ENOBUFS)
+    bus = ScriptedBus(rx=[err] * 250, tx=[full] * 250)
+    link = BusLink(BusConfig(fault_hold_s=1.0), opener=lambda *_: bus, clock=clock)
+    link.open()
+    with caplog.at_level(logging.WARNING, logger="estimator_rt.io.bus"):
+        for _ in range(250):
+            link.recv(0.0)
+            link.send(_frame(0x300))
+            clock.t += 4_000_000
+    assert [r.getMessage().split(": ")[1] for r in caplog.records] == ["error_frame", "tx_queue_full"]
+    assert link.errors == 500
+
+
+def test_the_outage_fault_is_held_after_a_reopen_however_long_it_lasted():
+    """The hold used to run from the last fault, and nothing is sent while closed, so after an
+    outage longer than fault_hold_s the first status frame read BusFault 0 and bit 7 healthy."""
+    clock = Clock()
+    cfg = BusConfig(retry_initial_s=0.1, retry_max_s=5.0, fault_hold_s=1.0)
+    items = [ScriptedBus(rx=[can.CanOperationError("down")]), *[OSError(errno.ENODEV, "No such device")] * 4,
+             ScriptedBus()]
+
+    def opener(_cfg, _filters):
+        item = items.pop(0)
+        if isinstance(item, Exception):
+            raise item
+        return item
+
+    link = BusLink(cfg, opener=opener, clock=clock)
+    link.open()
+    link.recv(0.004)
+    t_fail = clock.t
+    while not link.is_open:
+        link.recv(0.004)
+    assert clock.t - t_fail > 1.5e9  # 0.1 + 0.2 + 0.4 + 0.8 + 1.6 s of back-off
+    assert link.fault(clock.t) == BusFault.OPEN_FAILED and not link.healthy(clock.t)
+    clock.t += int(1.01e9)
+    assert link.healthy(clock.t)
+
+
+def test_an_interface_that_is_down_backs_off_to_the_limit():
+    """A down SocketCAN interface binds, then fails its first send: the back-off used to reset to
+    retry_initial_s once it outgrew the hold, churning 0.1 → 1.6 → 0.1 s."""
+    clock = Clock()
+    cfg = BusConfig(retry_initial_s=0.1, retry_max_s=5.0, fault_hold_s=1.0)
+    down = can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+    link = BusLink(cfg, opener=lambda *_: ScriptedBus(tx=[down]), clock=clock)
+    link.open()
+    backoffs = []
+    for _ in range(10):
+        link.send(_frame(0x300))
+        backoffs.append(link._backoff_s)
+        while not link.is_open:
+            link.recv(0.004)
+    assert backoffs == [0.1, 0.2, 0.4, 0.8, 1.6, 3.2, 5.0, 5.0, 5.0, 5.0]
+
+
+@pytest.mark.parametrize("cause, starts", [(OSError(errno.ENODEV, "No such device"), True),
+                                           (can.CanInitializationError("adapter not found"), True),
+                                           (can.CanInterfaceNotImplementedError("unknown interface"), False)])
+def test_a_service_starts_without_an_interface_that_is_not_there_yet(cause, starts):
+    """A can0 that comes up after the service (a USB adapter, a late driver) made the first open
+    raise, exit 1, and systemd's start limit give up; now it starts closed and retries. A config
+    error (an interface python-can does not know) still refuses to start."""
+    clock = Clock()
+    tries = []
+
+    def opener(_cfg, _filters):
+        tries.append(clock.t)
+        if len(tries) == 1:
+            raise BusError("cannot open CAN bus socketcan:can0: ...") from cause
+        return ScriptedBus()
+
+    link = BusLink(BusConfig(retry_initial_s=0.1), opener=opener, clock=clock)
+    if not starts:
+        with pytest.raises(BusError):
+            link.open(retry_if_absent=True)
+        return
+    link.open(retry_if_absent=True)
+    assert not link.is_open and link.last_fault == BusFault.OPEN_FAILED
+    while not link.is_open:
+        link.recv(0.004)
+    assert tries[1] - tries[0] == pytest.approx(0.1e9, abs=5e6)
+    tries.clear()
+    with pytest.raises(BusError):  # without retry_if_absent (tests, tools) a first failure still raises
+        BusLink(BusConfig(), opener=opener, clock=clock).open()

@@ -482,7 +482,7 @@ def test_bus_failure_closes_reopens_with_backoff_and_resets_inputs():
     health = [(t, d) for t, d in decoded(second.sent, "EST_Health")]
     assert health[0][1]["BusFault"] == BusFault.OPEN_FAILED and health[0][1]["BusErrors"] == 2
     assert not status[0][1]["InputsValid"] & 0x80
-    t_fault = t_fail + 100_000_000  # the failed reopen
+    t_fault = t_back  # held from the reopen that ended the outage (before: from the failed reopen)
     hold = int(cfg.bus.fault_hold_s * 1e9)
     for (t, s), (_, h) in zip(status, health, strict=True):
         if t > t_fault + hold:

@@ -194,6 +194,21 @@ def test_an_input_flapping_every_cycle_is_rate_limited_and_the_flush_says_how_ma
     assert len([r for r in caplog.records if r.name == LOGGER]) < 100
 
 
+def test_a_stop_logs_what_the_rate_limit_held_back(caplog):
+    """The loop stopping within a window used to drop the held changes, so the log could end on a
+    state no longer current (a reviewing helper found it): the stop flushes them."""
+    clock = FakeClock()
+    t0 = clock.t
+    n = 100  # 0.4 s of a_y flapping, then the loop stops on the last one, invalid
+    frames = [imu_frame(t0 + P_NS // 2 + i * P_NS, accel_y=31.0 if i % 2 else 0.0) for i in range(n)]
+    loop, est, _ = make_loop(clock, [FakeBus(clock, frames, record=False)], keep_outputs=True)
+    with caplog.at_level(logging.DEBUG, logger=LOGGER):
+        loop.run(max_cycles=n)
+    assert not int(est.outputs[-1][Out.INPUT_VALID]) >> Slot.ACCEL_Y & 1
+    last = lines(caplog, "input accel_y")[-1].getMessage()
+    assert last.startswith("input accel_y (IMU_Data.AccelY) invalid: implausible") and "not logged" in last
+
+
 @pytest.fixture(scope="module")
 def cornering_frames(tmp_path_factory):
     from estimator_rt.offline import read_log

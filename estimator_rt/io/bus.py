@@ -12,9 +12,14 @@ While it is closed nothing is sent. SocketCAN error frames (python-can delivers 
 ``ignore_rx_error_frames``) are counted; bus-off is reported but not reopened for, because the
 kernel restarts the controller itself (``ip link set can0 type can restart-ms 100``).
 
-A fault is *held* for ``bus.fault_hold_s`` after its newest occurrence: while held the bus is
-reported unhealthy (EST_Status.InputsValid bit 7 = 0) and EST_Health.BusFault says why. Each
-fault is logged once when it starts, not per occurrence.
+A fault is *held* for ``bus.fault_hold_s`` after its newest occurrence, and after the reopen that
+ends an outage: while held the bus is reported unhealthy (EST_Status.InputsValid bit 7 = 0) and
+EST_Health.BusFault says why. Each kind of fault is logged when it starts, not per occurrence:
+again only after ``fault_hold_s`` without it, however other kinds interleave with it.
+
+The back-off grows while the bus keeps failing: a reopen that fails, or a bus that fails again
+within ``bus.retry_max_s`` of being reopened (an interface that is down binds, then fails its
+first send), doubles it; any other failure starts again at ``retry_initial_s``.
 """
 
 from __future__ import annotations
@@ -41,6 +46,11 @@ CLASSIC_MAX_DLC = 8
 _TX_FULL_ERRNOS = frozenset({errno.ENOBUFS, errno.EAGAIN})
 #: What python-can raises on failure, plus what a driver may leak through it.
 _BUS_EXCEPTIONS = (can.CanError, OSError, ValueError)
+#: What opening raises for an interface that is not there (yet): a missing can0, an adapter not
+#: plugged in. Anything else (an unknown interface name, a missing driver package) is the config.
+_ABSENT_EXCEPTIONS = (OSError, can.CanInitializationError, can.CanOperationError)
+#: Error frames read in one ``recv`` before it gives the loop back its tick (an error storm).
+ERROR_FRAMES_PER_RECV = 1000
 
 
 class BusFault(IntEnum):
@@ -158,9 +168,12 @@ class BusLink:
         self.reopens = 0
         self.last_fault = BusFault.NONE
         self._fault_ns: int | None = None
+        #: Per BusFault, its newest occurrence [ns] (None: never): each kind is logged on its own.
+        self._kind_ns: list[int | None] = [None] * len(BusFault)
         self._backoff_s = cfg.retry_initial_s
         self._retry_ns = 0
         self._down_since_ns = 0
+        self._reopened_ns: int | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -178,14 +191,26 @@ class BusLink:
         return self.bus is not None and self.fault(now_ns) == BusFault.NONE
 
     # ------------------------------------------------------------------ open / close
-    def open(self) -> None:
-        """First open; unlike a reopen, a failure here is raised.
+    def open(self, *, retry_if_absent: bool = False) -> None:
+        """First open; unlike a reopen, a failure here is raised, except, with ``retry_if_absent``,
+        an interface that is not there (yet): then the bus stays closed and ``recv`` reopens it
+        with back-off, as after a failure (a service started before its adapter).
 
         Raises
         ------
         BusError
         """
-        self.bus = self._opener(self.cfg, self._filters)
+        try:
+            self.bus = self._opener(self.cfg, self._filters)
+        except (BusError, *_ABSENT_EXCEPTIONS) as exc:
+            cause = exc.__cause__ if isinstance(exc, BusError) else exc
+            if not (retry_if_absent and isinstance(cause, _ABSENT_EXCEPTIONS)):
+                raise
+            self._schedule_retry(grow=False)
+            self._record(BusFault.OPEN_FAILED, exc,
+                         f"; starting without it, next try in {self._backoff_s:.2f} s")
+            self._down_since_ns = self._clock.now_ns()
+            return
         log.info("bus %s:%s open, %s receive filter(s)", self.cfg.interface, self.cfg.channel,
                  len(self._filters) if self._filters else "no")
 
@@ -201,20 +226,24 @@ class BusLink:
     def _record(self, fault: BusFault, exc: object, then: str = "") -> None:
         now = self._clock.now_ns()
         self.errors += 1
-        if fault != self.fault(now):
+        seen = self._kind_ns[fault]
+        if seen is None or now - seen > self._hold_ns:
             log.warning("bus %s:%s: %s: %s%s", self.cfg.interface, self.cfg.channel, fault.name.lower(),
                         exc, then)
+        self._kind_ns[fault] = now
         self.last_fault = fault
         self._fault_ns = now
 
     def _schedule_retry(self, grow: bool) -> None:
-        # Back-off grows only while failures follow each other within the hold time.
         initial, top = self.cfg.retry_initial_s, self.cfg.retry_max_s
         self._backoff_s = min(2.0 * self._backoff_s, top) if grow else initial
         self._retry_ns = self._clock.now_ns() + int(self._backoff_s * 1e9)
 
     def _fail(self, fault: BusFault, exc: object) -> None:
-        self._schedule_retry(grow=self.fault(self._clock.now_ns()) != BusFault.NONE)
+        now = self._clock.now_ns()
+        # The same outage while the bus failed soon after the reopen that ended one (module docstring).
+        recent = self._reopened_ns is not None and now - self._reopened_ns <= int(self.cfg.retry_max_s * 1e9)
+        self._schedule_retry(grow=recent or self.fault(now) != BusFault.NONE)
         self._record(fault, exc, f"; bus closed, reopening in {self._backoff_s:.2f} s")
         self.close()
         self.failures += 1
@@ -228,12 +257,18 @@ class BusLink:
             self._record(BusFault.OPEN_FAILED, exc, f"; next try in {self._backoff_s:.2f} s")
             return
         self.reopens += 1
-        down_s = (self._clock.now_ns() - self._down_since_ns) * 1e-9
+        now = self._clock.now_ns()
+        self._reopened_ns = now
+        # The outage's fault is held from here, so that a reader of the status frames, which are
+        # not sent while the bus is closed, sees why the inputs were reset.
+        self._fault_ns = now
+        down_s = (now - self._down_since_ns) * 1e-9
         log.warning("bus %s:%s reopened after %.2f s down", self.cfg.interface, self.cfg.channel, down_s)
 
     # ------------------------------------------------------------------ per frame
     def recv(self, timeout_s: float) -> can.Message | None:
-        """Next frame within ``timeout_s``, or None (timeout, error frame, failure, bus closed).
+        """Next frame within ``timeout_s``, or None (timeout, failure, bus closed, or
+        ``ERROR_FRAMES_PER_RECV`` error frames in a row). Error frames are counted and skipped.
 
         While the bus is closed this waits out the timeout, reopening first when the back-off
         has expired, so the caller's deadline arithmetic is the same either way.
@@ -249,17 +284,23 @@ class BusLink:
             if wait_s > 0.0:
                 self._clock.sleep(wait_s)
             return None
-        try:
-            msg = bus.recv(timeout_s)
-        except _BUS_EXCEPTIONS as exc:
-            self._fail(BusFault.RECEIVE_FAILED, exc)
-            return None
-        if msg is not None and msg.is_error_frame:
+        # An error frame is no frame of the traffic: read on past it, within the same timeout,
+        # so that a storm of them does not end the loop's drain of the frames behind them.
+        end_ns = self._clock.now_ns() + int(timeout_s * 1e9) if timeout_s > 0.0 else 0
+        for _ in range(ERROR_FRAMES_PER_RECV):
+            try:
+                msg = bus.recv(timeout_s)
+            except _BUS_EXCEPTIONS as exc:
+                self._fail(BusFault.RECEIVE_FAILED, exc)
+                return None
+            if msg is None or not msg.is_error_frame:
+                return msg
             busoff = msg.arbitration_id & CAN_ERR_BUSOFF
             self._record(BusFault.BUS_OFF if busoff else BusFault.ERROR_FRAME,
                          f"error frame 0x{msg.arbitration_id:X} {msg.data.hex()}")
-            return None
-        return msg
+            if timeout_s > 0.0:
+                timeout_s = max(end_ns - self._clock.now_ns(), 0) * 1e-9
+        return None
 
     def send(self, msg: can.Message) -> bool:
         """Send one frame without blocking; False when closed or refused."""
