@@ -1,5 +1,6 @@
 # estimator-rt default configuration: every key with its default value.
-# A config file may name only what it changes; the rest takes these values.
+# A config file may name only what it changes; the rest takes these values, except dbc: and
+# signals:, which describe the car's bus and must be named (copy these for the reference bus).
 vehicle: vehicles/evoque.yaml
 dbc:
   - ../dbc/estimator_rt.dbc

@@ -129,12 +129,21 @@ def _int_from(lo: int):
     return parse
 
 
-def cmd_simulate(args) -> int:
-    from .sim import MANOEUVRES, simulate
+def _unknown_manoeuvre(names) -> bool:
+    """Says so on stderr when one of ``names`` is not a simulated manoeuvre (before any work)."""
+    from .sim import MANOEUVRES
 
-    if args.manoeuvre not in MANOEUVRES:
-        print(f"estimator-rt: unknown manoeuvre {args.manoeuvre!r}; choose from: {', '.join(MANOEUVRES)}",
+    bad = [n for n in names if n not in MANOEUVRES]
+    if bad:
+        print(f"estimator-rt: unknown manoeuvre {bad[0]!r}; choose from: {', '.join(MANOEUVRES)}",
               file=sys.stderr)
+    return bool(bad)
+
+
+def cmd_simulate(args) -> int:
+    from .sim import simulate
+
+    if _unknown_manoeuvre([args.manoeuvre]):
         return 2
     cfg = _config(args.config)
     t0 = time.perf_counter()
@@ -151,13 +160,15 @@ def cmd_evaluate(args) -> int:
     a = load_aligned(args.estimates, args.truth)
     print(evaluation_table(a))
     if args.plot:
+        # matplotlib adds .png to a name without a suffix itself; say the file it writes.
+        png = Path(args.plot) if Path(args.plot).suffix else Path(f"{args.plot}.png")
         try:
-            plot_evaluation(a, args.plot, title=Path(args.estimates).stem)
+            plot_evaluation(a, png, title=Path(args.estimates).stem)
         except ImportError:
             print("estimator-rt: plotting needs matplotlib: pip install 'estimator-rt[plot]'",
                   file=sys.stderr)
             return 1
-        print(f"plot: {args.plot}")
+        print(f"plot: {png}")
     return 0
 
 
@@ -166,6 +177,8 @@ def cmd_demo(args) -> int:
     from .report import align, evaluation_table, plot_evaluation
     from .sim import simulate
 
+    if _unknown_manoeuvre(args.manoeuvres):
+        return 2
     cfg = _config(args.config)
     out = Path(args.out)
     for name in args.manoeuvres:
@@ -221,7 +234,8 @@ def cmd_bench(args) -> int:
 
         d = bench_decode(cfg, args.steps)
         report["decode"] = d
-        text.append("decode per frame: " + ", ".join(f"{k} {v:.3g}" for k, v in d.items()))
+        text.append("decode per frame: " + ", ".join(f"{k} {v}" if isinstance(v, int) else f"{k} {v:.4g}"
+                                                     for k, v in d.items()))
     if args.what == "limit":
         from .limit_study import run_limit_study
 
@@ -289,13 +303,18 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
+CONFIG_HELP = "config file (default: $ESTIMATOR_RT_CONFIG, else config/default.yaml)"
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .sim.manoeuvres import MANOEUVRES
+
     p = argparse.ArgumentParser(prog="estimator-rt", description=__doc__.splitlines()[0])
     p.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("run", help="the real-time service: fixed-period loop on a live CAN bus")
-    s.add_argument("--config", help="config file (default: $ESTIMATOR_RT_CONFIG, else config/default.yaml)")
+    s.add_argument("--config", help=CONFIG_HELP)
     s.add_argument("--interface", help="python-can interface, overrides bus.interface (socketcan, virtual)")
     s.add_argument("--channel", help="overrides bus.channel (can0, vcan0)")
     s.set_defaults(func=cmd_run)
@@ -306,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("offline", help="replay a candump .log / .asc / .blf through the estimator")
     s.add_argument("log")
-    s.add_argument("--config")
+    s.add_argument("--config", help=CONFIG_HELP)
     s.add_argument("--out", required=True, help="estimates CSV to write")
     s.set_defaults(func=cmd_offline)
 
@@ -321,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_replay)
 
     s = sub.add_parser("simulate", help="simulate a manoeuvre: CAN log + truth CSV")
-    s.add_argument("manoeuvre")
+    s.add_argument("manoeuvre", help=f"one of: {', '.join(MANOEUVRES)}")
     s.add_argument("--out", required=True, help="directory for <manoeuvre>.log and <manoeuvre>_truth.csv")
     s.add_argument("--config", help="config whose vehicle to simulate")
     s.add_argument("--seed", type=_int_from(0), default=0)
@@ -340,8 +359,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perf (default): the performance table of issue #5; all: perf and accuracy; "
                         "limit: sideslip near the handling limit (issue #8); reliability: fuzzing, "
                         "dropouts, flood, faults (issue #6)")
-    s.add_argument("--config")
-    s.add_argument("--out", default="out/bench")
+    s.add_argument("--config", help=CONFIG_HELP)
+    s.add_argument("--out", default="out/bench",
+                   help="directory for bench_*.md / .json and the simulated drives, logs/ "
+                        "(default: %(default)s)")
     s.add_argument("--steps", type=_int_from(1), default=20000, help="iterations per timing")
     s.add_argument("--seed", type=_int_from(0), default=0)
     s.add_argument("--all-estimators", action="store_true",
@@ -349,10 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("demo", help="simulate drives, replay them offline, print accuracy, write PNGs")
-    s.add_argument("--out", default="out/demo")
-    s.add_argument("--config")
-    s.add_argument("--seed", type=_int_from(0), default=0)
-    s.add_argument("--manoeuvres", nargs="+", default=["sine_steer", "braking_mu_step_strong"])
+    s.add_argument("--out", default="out/demo", help="directory for the logs, estimates and PNGs "
+                   "(default: %(default)s)")
+    s.add_argument("--config", help=CONFIG_HELP)
+    s.add_argument("--seed", type=_int_from(0), default=0, help="simulator noise seed (default: 0)")
+    s.add_argument("--manoeuvres", nargs="+", default=["sine_steer", "braking_mu_step_strong"],
+                   help=f"of: {', '.join(MANOEUVRES)} (default: %(default)s)")
     s.set_defaults(func=cmd_demo)
     return p
 
@@ -361,6 +384,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    out = getattr(args, "out", None)
+    if args.func in (cmd_simulate, cmd_bench, cmd_demo) and out is not None and Path(out).exists() \
+            and not Path(out).is_dir():
+        print(f"estimator-rt: --out {out}: exists and is not a directory", file=sys.stderr)
+        return 2
+    if args.func is cmd_bench and args.all_estimators and args.what not in ("accuracy", "all"):
+        print("estimator-rt: --all-estimators applies to bench accuracy (and all) only", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except (ConfigError, CodecError) as exc:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,12 +27,11 @@ from .config import Config
 from .errors import LogError
 from .estimator import Estimator
 from .io.codec import InputDecoder
+from .logfile import checked_log_path
 from .logtime import MAX_STAMP_S, StampReport, screen
 from .outputs import COLUMNS, N_OUT
 from .progress import Progress
 from .slots import InputState
-
-LOG_SUFFIXES = (".log", ".asc", ".blf")
 
 #: Log time [s] ticked through in a silence of the log before the ticks up to the next frame are
 #: skipped: past the longest input timeout (0.1 s in config/default.yaml), so the CSV shows every
@@ -78,11 +78,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     LogError
         When the file is missing, of an unknown kind, or unreadable.
     """
-    path = Path(path)
-    if path.suffix.lower() not in LOG_SUFFIXES:
-        raise LogError(f"{path}: unknown log format (use one of {', '.join(LOG_SUFFIXES)})")
-    if not path.is_file():
-        raise LogError(f"{path}: no such file")
+    path = checked_log_path(path)
     try:
         reader = can.LogReader(str(path))
     except Exception as exc:  # python-can raises assorted types for unreadable files
@@ -159,7 +155,8 @@ def _candump_frames(path: Path) -> Iterator[_Frame]:
                     yield _Frame(float(parts[0][1:-1]), can_id & 0x1FFFFFFF, len(can_id_string) > 3, remote,
                                  False, payload)
     except (ValueError, IndexError, OSError) as exc:
-        raise LogError(f"{path}: malformed log after {i} frames: {exc}") from exc
+        raise LogError(f"{path}: line {i + 1} is not a candump -L frame '(time) interface id#data' "
+                       f"({type(exc).__name__}: {exc})") from exc
     finally:
         progress.done()
 
@@ -193,6 +190,12 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
     decoder = InputDecoder(cfg)
     estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
     state = InputState()
+    # Compile (or load from the cache) every kernel before the first frame is read, so that a
+    # first run's compile time is not taken for replay time by the reader's progress line; reset
+    # restores the seeded initial state, as the live loop's warm-up does.
+    estimator.step(state, 0.0)
+    estimator.reset()
+    decoder.warm_up()
     period = cfg.loop.period_s
     jump_s = stamp_jump_s(decoder, period)
     gap_s = gap_horizon_s(jump_s, period)
@@ -287,9 +290,13 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     try:
         with path.open(encoding="utf-8") as fh:
             names = fh.readline().strip().split(",")
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():  # an empty table is said below, not as numpy's warning
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
         raise LogError(f"{path}: cannot read CSV: {exc}") from exc
+    if data.shape[0] == 0:
+        raise LogError(f"{path}: no rows below its header")
     if data.shape[1] != len(names):
         raise LogError(f"{path}: header names {len(names)} columns, rows have {data.shape[1]}")
     return {name: data[:, i] for i, name in enumerate(names)}

@@ -586,6 +586,8 @@ def service_fault(work_dir: Path, fault: str, channel: str, ready_timeout_s: flo
     import subprocess
     import sys
 
+    # The service runs in the checkout, so every path it is given must not depend on our cwd.
+    work_dir = work_dir.resolve()
     work_dir.mkdir(parents=True, exist_ok=True)
     extra = ""
     if fault == "cache_missing":
@@ -614,12 +616,13 @@ def service_fault(work_dir: Path, fault: str, channel: str, ready_timeout_s: flo
     alive = False
     try:
         deadline = t0 + ready_timeout_s
-        while not ready and time.monotonic() < deadline:
-            sock.settimeout(max(0.01, deadline - time.monotonic()))
+        # Wait for READY in short slices: a service that exits before it (a bad config) ends the wait.
+        while not ready and time.monotonic() < deadline and proc.poll() is None:
+            sock.settimeout(min(0.5, max(0.01, deadline - time.monotonic())))
             try:
                 ready = b"READY=1" in sock.recv(4096)
             except TimeoutError:
-                break
+                continue
         start_s = time.monotonic() - t0 if ready else math.inf
         if ready and fault == "sighup":
             cfg.write_text("this: [is not, valid config\n", encoding="utf-8")

@@ -21,6 +21,7 @@ from pathlib import Path
 import can
 
 from .errors import BusError, LogError
+from .logfile import checked_log_path
 
 #: Consecutive failed sends after which the bus is taken to be gone, not just busy.
 MAX_CONSECUTIVE_SEND_ERRORS = 100
@@ -65,9 +66,7 @@ def read_frames(path: str | Path) -> Iterator[tuple[can.Message, float]]:
     LogError
         When the file is missing, of a kind python-can cannot read, or malformed.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise LogError(f"{path}: no such file")
+    path = checked_log_path(path)
     try:
         reader = can.LogReader(str(path))
     except Exception as exc:  # python-can raises assorted types for unknown or unreadable files
@@ -119,6 +118,7 @@ class _Timeline:
                     continue
                 msg.timestamp = t_play
                 yield msg
+            self.fraction = 1.0  # the reader's position lags the read-ahead buffer: the pass is done
             if n == 0:
                 if self.stats.passes == 1:
                     raise LogError(f"{self.path}: no frames in log")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -9,6 +10,10 @@ import numpy as np
 
 from .errors import LogError
 from .outputs import Out
+
+log = logging.getLogger(__name__)
+#: ``load_aligned`` warns when estimates and truth share less than this share of the longer span.
+OVERLAP_WARN_FRACTION = 0.9
 
 WHEELS = ("fl", "fr", "rl", "rr")
 #: The config default of ``friction.claim_confidence``: from this confidence a wheel's μ̂ is
@@ -92,7 +97,13 @@ def load_aligned(estimates_path: str | Path, truth_path: str | Path) -> Aligned:
             # np.interp over a truth time base out of order returns numbers, all of them wrong
             raise LogError(f"{path}: t_s is not finite and non-decreasing")
         data.append(table)
-    return align(*data)
+    a = align(*data)
+    spans = [t["t_s"][-1] - t["t_s"][0] for t in data]
+    common = a.t_s[-1] - a.t_s[0]
+    if common < OVERLAP_WARN_FRACTION * max(spans):
+        log.warning("%s (%.1f s) and %s (%.1f s) overlap over %.1f s only; the figures are of that part "
+                    "(a truth of another drive?)", estimates_path, spans[0], truth_path, spans[1], common)
+    return a
 
 
 def sideslip_errors(a: Aligned) -> np.ndarray:

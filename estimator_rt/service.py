@@ -30,6 +30,8 @@ import logging
 import signal
 import time
 
+import can
+
 from .config import Config, RealtimeConfig
 from .errors import ConfigError
 from .realtime import apply_numba_cache_dir, apply_realtime, freeze_gc
@@ -104,12 +106,17 @@ def run(cfg: Config, *, interface: str | None = None, channel: str | None = None
     ConfigError, CodecError
         Bad config, DBC or signal map (exit code 2 in the CLI).
     BusError
-        The bus cannot be opened as configured (exit code 1): an interface python-can does not
-        know or lacks the driver package for. An interface that is not there yet (a missing can0,
-        an adapter not plugged in) is not an error: the service starts without it and retries.
+        The bus cannot be opened as configured (exit code 1), e.g. the interface's driver package
+        is missing (an interface python-can does not know is a ConfigError). An interface that is
+        not there yet (a missing can0, an adapter not plugged in) is not an error: the service
+        starts without it and retries.
     """
     bus_cfg = dataclasses.replace(cfg.bus, interface=interface or cfg.bus.interface,
                                   channel=channel or cfg.bus.channel)
+    if bus_cfg.interface not in can.interfaces.BACKENDS:  # before the warm-up, not after it
+        raise ConfigError(str(cfg.source), "--interface" if interface else "bus.interface",
+                          f"unknown CAN interface {bus_cfg.interface!r}; python-can has: "
+                          f"{', '.join(sorted(can.interfaces.BACKENDS))}")
     cache_dir = apply_numba_cache_dir(cfg.realtime.numba_cache_dir)
     # The kernel modules are imported only now, so that the cache directory above applies.
     from .clock import SYSTEM_CLOCK

@@ -173,6 +173,27 @@ def test_evaluate_reads_an_estimates_csv_without_state_and_bounds(tmp_path, caps
     assert _cli(capsys, "evaluate", "--estimates", str(est), "--truth", str(truth)) == (0, "")
 
 
+def test_evaluate_says_what_it_reads_and_writes(tmp_path, capsys, caplog):
+    """A helper's audit: a header-only CSV leaked numpy's UserWarning, a truth of another drive
+    was used over the overlap without a word, and --plot p wrote p.png while saying p."""
+    est = _csv(tmp_path / "est.csv", ESTIMATE_COLUMNS)
+    empty = tmp_path / "empty.csv"
+    empty.write_text(",".join(ESTIMATE_COLUMNS) + "\n")
+    rc, err = _cli(capsys, "evaluate", "--estimates", str(empty), "--truth", str(est))
+    assert rc == 1 and err.strip() == f"estimator-rt: {empty}: no rows below its header"
+    short = _csv(tmp_path / "truth.csv", TRUTH_COLUMNS, rows=10)
+    long = _csv(tmp_path / "long.csv", ESTIMATE_COLUMNS, rows=100)
+    with caplog.at_level("WARNING", logger="estimator_rt.report"):
+        assert _cli(capsys, "evaluate", "--estimates", str(long), "--truth", str(short))[0] == 0
+    assert any("overlap over" in r.getMessage() for r in caplog.records)
+    pytest.importorskip("matplotlib")
+    truth = _csv(tmp_path / "truth_full.csv", TRUTH_COLUMNS)
+    plot = str(tmp_path / "p")
+    assert main(["evaluate", "--estimates", str(est), "--truth", str(truth), "--plot", plot]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"plot: {tmp_path / 'p.png'}")
+    assert (tmp_path / "p.png").is_file()
+
+
 def test_evaluate_estimates_without_outputs(tmp_path, capsys):
     truth = _csv(tmp_path / "truth.csv", TRUTH_COLUMNS)
     rc, err = _cli(capsys, "evaluate", "--estimates", str(truth), "--truth", str(truth))
@@ -198,4 +219,21 @@ def test_out_that_is_a_file_is_one_line(tmp_path, capsys, cmd):
     blocker.write_text("x")
     argv = ["simulate", "straight"] if cmd == "simulate" else ["bench", "decode", "--steps", "10"]
     rc, err = _cli(capsys, *argv, "--out", str(blocker))
-    assert rc == 1 and str(blocker) in err and len(err.strip().splitlines()) == 1
+    # an argument error (exit 2), said before any work; it was errno 17's "File exists", exit 1
+    assert rc == 2 and err.strip() == f"estimator-rt: --out {blocker}: exists and is not a directory"
+
+
+def test_a_config_that_maps_no_input_is_refused(tmp_path, capsys):
+    """A helper's audit: a config naming only what it changes got no signal map (dbc: and signals:
+    have no default), and with a DBC alone check-config said ok and offline replayed every frame
+    unused, every output invalid."""
+    for text in ("sideslip: {particles: 20}\n", f"dbc: [{DBC}]\n"):
+        cfg = tmp_path / "c.yaml"
+        cfg.write_text(text)
+        rc, err = _cli(capsys, "check-config", str(cfg))
+        assert rc == 2 and err.strip().startswith(f"estimator-rt: {cfg}: signals: no input is mapped")
+
+
+def test_demo_refuses_an_unknown_manoeuvre_before_any_work(tmp_path, capsys):
+    rc, err = _cli(capsys, "demo", "--out", str(tmp_path), "--manoeuvres", "straight", "nosuch")
+    assert rc == 2 and "unknown manoeuvre 'nosuch'" in err and not any(tmp_path.iterdir())

@@ -160,7 +160,7 @@ def test_fast_candump_reader_reads_what_python_can_reads(drive, tmp_path):
 def test_fast_candump_reader_rejects_a_malformed_line(tmp_path):
     bad = tmp_path / "bad.log"
     bad.write_text("(1.0) vcan0 123#DEADBEEF\n(1.1) vcan0 12G#00\n", encoding="utf-8")
-    with pytest.raises(LogError, match="malformed"):
+    with pytest.raises(LogError, match=r"bad.log: line 2 is not a candump -L frame"):
         replay_file(bad, CFG)
 
 

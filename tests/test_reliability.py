@@ -222,8 +222,11 @@ def test_flood_of_irrelevant_frames_every_cycle_still_sends():
 # ------------------------------------------------------------------ faults: SIGHUP, numba cache
 
 
-def test_sighup_is_ignored_and_a_config_change_on_disk_waits_for_restart(tmp_path):
-    r = rel.service_fault(tmp_path, "sighup", "test-sighup")
+def test_sighup_is_ignored_and_a_config_change_on_disk_waits_for_restart(tmp_path, monkeypatch):
+    # A relative work directory (bench reliability --out br) once hung the bench: the service runs
+    # in the checkout and could not find the config it was given.
+    monkeypatch.chdir(tmp_path)
+    r = rel.service_fault(Path("faults"), "sighup", "test-sighup")
     assert r["ready"] and r["alive_after_fault"] and r["returncode"] == 0, r["stderr"]
     assert "SIGHUP ignored: the config is read at start-up only" in r["stderr"]
     assert "stopped: cycles" in r["stderr"].strip().splitlines()[-1]

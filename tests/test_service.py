@@ -309,11 +309,19 @@ def test_bad_config_and_unopenable_bus_exit_codes(tmp_path):
     assert proc.returncode == 2
     assert err.strip().count("\n") == 0 and "bus.bitrat: unknown key" in err and str(bad) in err
     good = _write_config(tmp_path)
+    # An interface python-can does not know is an argument error, said before the warm-up.
     proc = _cli("run", "--config", str(good), "--interface", "no_such_interface", "--channel", "x")
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2
+    last = err.strip().splitlines()[-1]
+    assert "--interface: unknown CAN interface 'no_such_interface'; python-can has:" in last, err
+    # One it knows but cannot use here (Windows only) is a runtime failure; a missing one is
+    # retried (tests/test_bus.py).
+    proc = _cli("run", "--config", str(good), "--interface", "vector", "--channel", "x")
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1
     last = err.strip().splitlines()[-1]
-    assert last.startswith("estimator-rt: cannot open CAN bus no_such_interface:x:"), err
+    assert last.startswith("estimator-rt: cannot open CAN bus vector:x:"), err
 
 
 def test_check_config_prints_the_mapping_table():
@@ -323,6 +331,7 @@ def test_check_config_prints_the_mapping_table():
     row = r"yaw_rate\s+IMU_Data \(estimator_rt.dbc\)\s+0x130\s+YawRate \[deg/s\]\s+x 0.0174533\s+50 ms"
     assert re.search(row, out)
     assert re.search(r"EST_Health\s+0x303\s+8 B\s+100 ms\s+CRC, counter, BusFault", out)
+    assert re.search(r"EST_FrictionState\s+0x304\s+8 B\s+4 ms", out)  # once left out of the table
     assert out.strip().splitlines()[-1].endswith("bus virtual:vcan0")
 
 

@@ -205,6 +205,11 @@ class InputDecoder:
             self.mapped[slot] = True
             self.quanta_si[slot] = abs(scfg.factor * float(sig.scale))
 
+        if not groups:
+            # dbc: and signals: are the sections without a usable default: they describe the car's bus.
+            raise ConfigError(self._file, "signals", "no input is mapped, so the estimator would see "
+                              "nothing: a config names its bus's dbc: and signals: (config/default.yaml "
+                              "has the reference bus's)")
         checks = self._check_rows(cfg, groups)
         rows_i, rows_f = [], []
         self._std: dict[int, tuple[int, int, int, int, int]] = {}

@@ -57,6 +57,7 @@ def mapping_table(cfg: Config, dbcs) -> str:
     status = f"{cfg.outputs.status_period_s * 1e3:g} ms"
     rows = []
     for name, every in ((cfg.outputs.sideslip_message, period), (cfg.outputs.friction_message, period),
+                        (cfg.outputs.friction_state_message, period),
                         (cfg.outputs.status_message, status), (cfg.outputs.health_message, status)):
         try:
             _dbc, msg = find_message(dbcs, name)
