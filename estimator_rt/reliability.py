@@ -358,10 +358,10 @@ def stuck_sensor(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
     simulator's ``truth``.
 
     Returns ``detected_s``, the time from the freeze to the first tick with the signal's slot
-    invalid (NaN if never); and for the stuck and the undisturbed replay (``_stuck`` / ``_clean``)
-    over the ticks after the freeze: ``sideslip_valid_*``, the share with the sideslip output
-    valid, and ``beta_err_max_*_deg``, the largest |β̂ − β| over those valid ticks; ``faults``
-    (``fault_counts``) and ``violations`` of the stuck replay.
+    invalid (inf if never, as the other recovery times); and for the stuck and the undisturbed
+    replay (``_stuck`` / ``_clean``) over the ticks after the freeze: ``sideslip_valid_*``, the
+    share with the sideslip output valid, and ``beta_err_max_*_deg``, the largest |β̂ − β| over
+    those valid ticks; ``faults`` (``fault_counts``) and ``violations`` of the stuck replay.
     """
     from .offline import replay
 
@@ -380,7 +380,7 @@ def stuck_sensor(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
         out[f"sideslip_valid_{name}"] = float(valid.mean())
         out[f"beta_err_max_{name}_deg"] = float(err.max()) if err.size else 0.0
     bit_off = (o[:, Out.INPUT_VALID].astype(np.int64) >> slot & 1) == 0
-    out["detected_s"] = float(res.t_s[after][bit_off][0] - t_stuck) if bit_off.any() else math.nan
+    out["detected_s"] = float(res.t_s[after][bit_off][0] - t_stuck) if bit_off.any() else math.inf
     out["faults"] = fault_counts(replayed["est"])
     out["violations"] = int(sum(output_violations(row) for row in res.outputs))
     return out
@@ -761,8 +761,10 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
         res.setdefault("stuck_signals", []).append(w)
         rows.append((f"{signal} stuck from {STUCK_T_S:g} s (steady_cornering)",
                      "held behind a live sender: sealed, counter running, inside the DBC range",
-                     f"slot invalid after {_fmt_s(w['detected_s'])}; after it sideslip valid "
-                     f"{w['sideslip_valid_stuck']:.1%} (clean {w['sideslip_valid_clean']:.1%}), β error "
+                     ("not detected" if math.isinf(w["detected_s"])
+                      else f"slot invalid {w['detected_s']:.3f} s after the freeze")
+                     + f"; after it sideslip valid {w['sideslip_valid_stuck']:.1%} (clean "
+                     f"{w['sideslip_valid_clean']:.1%}), β error "
                      f"on valid ticks at most {w['beta_err_max_stuck_deg']:.3f}° (clean "
                      f"{w['beta_err_max_clean_deg']:.3f}°); faults seen {w['faults']}; "
                      f"violations {w['violations']}"))
