@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import threading
 import time
 from collections.abc import Iterable, Sequence
@@ -591,6 +592,7 @@ def service_fault(work_dir: Path, fault: str, channel: str, ready_timeout_s: flo
     work_dir.mkdir(parents=True, exist_ok=True)
     extra = ""
     if fault == "cache_missing":
+        shutil.rmtree(work_dir / "no", ignore_errors=True)  # an earlier run's cache would be found
         extra = f", numba_cache_dir: {work_dir / 'no' / 'such' / 'cache'}"
     elif fault in ("cache_unwritable", "cache_env_unwritable"):
         (work_dir / "file").write_text("", encoding="utf-8")
