@@ -359,7 +359,7 @@ def _axle_bound_layer(ax, t: np.ndarray, a: Aligned, col: str, wheels: tuple[str
         return
     left, right = (w.upper() for w in wheels)
     ax.plot(t, np.where(bound > 0, bound, np.nan), color="k", lw=1.3, drawstyle="steps-post",
-            label=f"axle bound: max(μ_{left}, μ_{right}) ≥")
+            label=f"max(μ_{left}, μ_{right}) ≥ axle bound")
 
 
 def _state_strip(ax, t: np.ndarray, a: Aligned, wheels: tuple[str, str]) -> bool:
@@ -402,9 +402,9 @@ def plot_evaluation(a: Aligned, path: str | Path, title: str = "") -> None:
 
     from .slots import Slot
 
-    fig = plt.figure(figsize=(11, 11))
+    fig = plt.figure(figsize=(11, 12))
     # A fixed right margin holds the μ legends, so every panel keeps the same time axis.
-    outer = fig.add_gridspec(4, 1, height_ratios=[3, 2.8, 2.8, 1.4], left=0.11, right=0.79,
+    outer = fig.add_gridspec(4, 1, height_ratios=[3, 2.8, 2.8, 2.2], left=0.11, right=0.79,
                              top=0.965, bottom=0.05, hspace=0.18)
     ax = fig.add_subplot(outer[0])
     axes = [ax]

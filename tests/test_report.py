@@ -159,10 +159,10 @@ def test_plot_draws_claims_bounds_axle_bound_and_states(monkeypatch, tmp_path):
         assert np.all(held[t < 0.6] == 0.9) and np.all(np.isnan(held[t >= 0.6]))
         bound = _line(front, "lower bound FL")
         assert np.all(np.isnan(bound[t < 0.3])) and np.all(bound[t >= 0.3] == 0.5)
-        axle = _line(front, "axle bound: max(μ_FL, μ_FR) ≥")
+        axle = _line(front, "max(μ_FL, μ_FR) ≥ axle bound")
         assert np.all(np.isnan(axle[t < 0.3])) and np.all(axle[t >= 0.3] == 0.8)
         rear = next(ax for ax in fig.axes if ax.get_ylabel() == "μ, rear axle")
-        assert np.all(np.isnan(_line(rear, "axle bound: max(μ_RL, μ_RR) ≥")))  # 0 says nothing
+        assert np.all(np.isnan(_line(rear, "max(μ_RL, μ_RR) ≥ axle bound")))  # 0 says nothing
         strip = fig.axes[fig.axes.index(front) + 1]
         (img,) = strip.get_images()
         assert np.array_equal(img.get_array()[0], est["mu_state_fl"])
