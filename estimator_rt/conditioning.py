@@ -158,17 +158,19 @@ REAR_STEER_RATE_MAX_RAD_S = math.radians(200.0)
 ANGLE_NOISE_RAD = math.radians(0.1)
 #: A step may exceed the most rate of change by this many σ of the difference of two samples.
 STEP_SIGMAS = 6.0
-#: A sensor whose stated noise spans many quanta of its signal sends two identical samples in a row
-#: with a chance P ≈ q / (2 σ √π) (the difference of two samples, σ√2, falling within one quantum
-#: q); a run of n identical samples, P^(n−1), is taken for a frozen sensor where that is below
-#: this (``_frozen_samples``).
+#: A sensor whose noise σ spans many quanta q of its signal sends two identical samples in a row
+#: with a chance P ≈ q / (2 σ √π) (the difference of two samples, σ√2, falling within one quantum);
+#: a run of n identical samples, P^(n−1), is taken for a frozen sensor where that is below this
+#: (``_frozen_samples``) ...
 FROZEN_CHANCE = 1e-12
-#: ... and never before this many identical samples (100 ms at the reference IMU's 10 ms): a real
-#: sensor several times quieter than its stated noise then still repeats this long less than once
-#: in hundreds of hours, and a value frozen this briefly moves β̂ little.
+#: ... for a sensor this many times quieter than its stated noise (the stated σ is a tuning value
+#: of the filters; a parked car's accelerometer reads well below it), ...
+FROZEN_QUIET_FACTOR = 5.0
+#: ... and never before this many identical samples (100 ms at the reference IMU's 10 ms): a value
+#: frozen this briefly moves β̂ little.
 FROZEN_MIN_SAMPLES = 10
-#: A sensor that repeats with a chance above this per sample (noise below a quantum: a hand-wheel
-#: angle held still) is not tested for freezing.
+#: A sensor that would repeat with a chance above this per sample (noise below about a quantum: a
+#: hand-wheel angle held still, a coarse signal) is not tested for freezing.
 FROZEN_MAX_REPEAT_CHANCE = 0.5
 
 # Estimator state ``st``.
@@ -558,12 +560,13 @@ def input_table(timeouts_s: np.ndarray, mapped: np.ndarray) -> np.ndarray:
 
 
 def _frozen_samples(sigma: float, quantum: float) -> int:
-    """Identical samples in a row that make a sensor of noise ``sigma`` and resolution ``quantum``
-    [both SI] frozen (``FROZEN_CHANCE``); 0 (not tested) when either is unknown or the noise is
-    too small against the quantum to tell a held value from a frozen one."""
+    """Identical samples in a row that make a sensor of stated noise ``sigma`` and resolution
+    ``quantum`` [both SI] frozen (``FROZEN_CHANCE`` for one ``FROZEN_QUIET_FACTOR`` times quieter);
+    0 (not tested) when either is unknown or such a noise is too small against the quantum to tell
+    a held value from a frozen one."""
     if not (sigma > 0.0 and quantum > 0.0 and math.isfinite(quantum)):
         return 0
-    repeat = quantum / (2.0 * sigma * math.sqrt(math.pi))
+    repeat = quantum * FROZEN_QUIET_FACTOR / (2.0 * sigma * math.sqrt(math.pi))
     if repeat > FROZEN_MAX_REPEAT_CHANCE:
         return 0
     return max(FROZEN_MIN_SAMPLES, 1 + math.ceil(math.log(FROZEN_CHANCE) / math.log(repeat)))

@@ -149,7 +149,8 @@ def test_reopen_back_off_doubles_to_the_limit_then_resets():
     waits = [round((b - a) / 1e9, 3) for a, b in zip([t_fail, *attempts[1:]], attempts[1:], strict=False)]
     # 0.1, then doubled after each failed reopen (0.2, 0.4) and capped at 0.5.
     assert waits == [0.1, 0.2, 0.4, 0.5, 0.5, 0.5]
-    assert link.last_fault == BusFault.OPEN_FAILED and link.errors == 6 and link.reopens == 1
+    # the outage's cause is held after the reopen, not the reopens that failed
+    assert link.last_fault == BusFault.RECEIVE_FAILED and link.errors == 6 and link.reopens == 1
     clock.t += int(2e9)  # healthy for longer than the hold: the next failure starts at 0.1 s again
     link.bus.rx.append(can.CanOperationError("down"))
     link.recv(0.004)
@@ -229,13 +230,11 @@ def test_each_kind_of_fault_is_logged_once_however_they_interleave(caplog):
     assert link.errors == 500
 
 
-def test_the_outage_fault_is_held_after_a_reopen_however_long_it_lasted():
-    """The hold used to run from the last fault, and nothing is sent while closed, so after an
-    outage longer than fault_hold_s the first status frame read BusFault 0 and bit 7 healthy."""
-    clock = Clock()
-    cfg = BusConfig(retry_initial_s=0.1, retry_max_s=5.0, fault_hold_s=1.0)
+def _through_an_outage(clock, cfg, back):
+    """A link whose bus fails its first receive and whose next four reopens fail (ENODEV), then
+    reopens on ``back``; returns it, open, and the time of the failure."""
     items = [ScriptedBus(rx=[can.CanOperationError("down")]), *[OSError(errno.ENODEV, "No such device")] * 4,
-             ScriptedBus()]
+             back]
 
     def opener(_cfg, _filters):
         item = items.pop(0)
@@ -249,8 +248,17 @@ def test_the_outage_fault_is_held_after_a_reopen_however_long_it_lasted():
     t_fail = clock.t
     while not link.is_open:
         link.recv(0.004)
+    return link, t_fail
+
+
+def test_the_outage_fault_is_held_after_a_reopen_however_long_it_lasted():
+    """The hold used to run from the last fault, and nothing is sent while closed, so after an
+    outage longer than fault_hold_s the first status frame read BusFault 0 and bit 7 healthy."""
+    clock = Clock()
+    cfg = BusConfig(retry_initial_s=0.1, retry_max_s=5.0, fault_hold_s=1.0)
+    link, t_fail = _through_an_outage(clock, cfg, ScriptedBus())
     assert clock.t - t_fail > 1.5e9  # 0.1 + 0.2 + 0.4 + 0.8 + 1.6 s of back-off
-    assert link.fault(clock.t) == BusFault.OPEN_FAILED and not link.healthy(clock.t)
+    assert link.fault(clock.t) == BusFault.RECEIVE_FAILED and not link.healthy(clock.t)
     clock.t += int(1.01e9)
     assert link.healthy(clock.t)
 
@@ -273,8 +281,10 @@ def test_an_interface_that_is_down_backs_off_to_the_limit():
 
 
 @pytest.mark.parametrize("cause, starts", [(OSError(errno.ENODEV, "No such device"), True),
+                                           (OSError(errno.EAFNOSUPPORT, "no AF_CAN yet"), True),
                                            (can.CanInitializationError("adapter not found"), True),
-                                           (can.CanInterfaceNotImplementedError("unknown interface"), False)])
+                                           (can.CanInterfaceNotImplementedError("unknown interface"), False),
+                                           (OSError("pcanbasic library not found."), False)])
 def test_a_service_starts_without_an_interface_that_is_not_there_yet(cause, starts):
     """A can0 that comes up after the service (a USB adapter, a late driver) made the first open
     raise, exit 1, and systemd's start limit give up; now it starts closed and retries. A config
@@ -301,3 +311,20 @@ def test_a_service_starts_without_an_interface_that_is_not_there_yet(cause, star
     tries.clear()
     with pytest.raises(BusError):  # without retry_if_absent (tests, tools) a first failure still raises
         BusLink(BusConfig(), opener=opener, clock=clock).open()
+
+
+def test_a_new_outage_after_a_healthy_spell_starts_at_the_initial_back_off():
+    """The back-off was never reset after a reopen, and any fault held within the hold (a full
+    transmit queue, an error frame) counted as the same outage: a failure ten minutes after the
+    last outage waited 5 s instead of 0.1 s (a helper's review)."""
+    clock = Clock()
+    cfg = BusConfig(retry_initial_s=0.1, retry_max_s=0.5, fault_hold_s=1.0)
+    full = can.CanOperationError("Failed to transmit: No buffer space", errno.ENOBUFS)
+    down = can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+    link, _ = _through_an_outage(clock, cfg, ScriptedBus(tx=[full, down]))
+    assert link._backoff_s == 0.5
+    clock.t += int(600e9)
+    assert not link.send(_frame(0x300)) and link.is_open  # a full queue, held for a second
+    clock.t += int(0.2e9)
+    assert not link.send(_frame(0x300)) and not link.is_open
+    assert link._backoff_s == 0.1

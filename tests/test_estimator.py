@@ -250,9 +250,12 @@ def test_bunched_imu_stamps_are_no_step():
 
 
 @pytest.mark.parametrize("sigma, quantum, n", [
-    (0.0173, 0.001, cond.FROZEN_MIN_SAMPLES),  # the reference IMU's a_y: 8 by chance alone, 10 at least
-    (0.0173, 0.01, 17),  # a 0.01 m/s² signal (VW's): P = 0.163 per sample, 0.163^16 < 1e-12
-    (0.0173, 0.1, 0),  # noise under a quantum: a held value repeats, nothing to tell
+    # the reference IMU's a_y: for a sensor 5× quieter than stated P = 0.0815, 0.0815^12 < 1e-12
+    (0.0173, 0.001, 13),
+    (0.0173, math.radians(0.005), cond.FROZEN_MIN_SAMPLES),  # its yaw rate: 7 by chance, 10 at least
+    # Hyundai's 0.01 m/s² LAT_ACCEL: 5× quieter it would repeat with P = 0.82, so no test (a helper's
+    # review: with the stated σ alone, n = 17 froze a quieter sensor dozens of times an hour)
+    (0.0173, 0.01, 0),
     (0.0, 0.001, 0),  # no stated noise
     (0.0173, math.nan, 0),  # resolution unknown
 ])
@@ -261,8 +264,8 @@ def test_frozen_samples_follow_the_noise_over_the_resolution(sigma, quantum, n):
 
 
 def test_an_imu_sample_repeated_exactly_is_a_frozen_sensor():
-    """With the slots' resolutions given, a_y repeating one value exactly is invalid from its
-    FROZEN_MIN_SAMPLES-th sample and valid at the next different one; the hand-wheel angle, whose
+    """With the slots' resolutions given, a_y repeating one value exactly is invalid from its n-th
+    sample (``EC_FROZEN_N``) and valid at the next different one; the hand-wheel angle, whose
     noise is below its resolution, may repeat for ever; without resolutions nothing is tested."""
     quanta = np.full(N_SLOTS, 0.001)
     quanta[Slot.YAW_RATE] = math.radians(0.005)
@@ -288,7 +291,8 @@ def test_an_imu_sample_repeated_exactly_is_a_frozen_sensor():
         assert all(wheel_ok)
         if with_quanta:
             frozen = [i for i, ok in enumerate(ay_ok) if not ok]
-            assert frozen == list(range(10 + cond.FROZEN_MIN_SAMPLES - 1, 30))
+            n = int(ec[cond.EC_FROZEN_N + j])
+            assert n == 13 and frozen == list(range(10 + n - 1, 30))
             assert st[cond.S_FROZEN_FAULTS] == 1
         else:
             assert all(ay_ok) and st[cond.S_FROZEN_FAULTS] == 0

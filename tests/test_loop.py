@@ -470,7 +470,7 @@ def test_bus_failure_closes_reopens_with_backoff_and_resets_inputs():
     link = loop.link
     assert opened == [first, second] and first.closed and not second.closed
     assert (link.failures, link.reopens, link.errors) == (1, 1, 2)
-    assert link.last_fault == BusFault.OPEN_FAILED
+    assert link.last_fault == BusFault.RECEIVE_FAILED  # the outage's cause, not its failed reopen
     # Nothing was sent while closed: 0.3 s gap between the last frame on one bus and the next.
     assert first.sent[-1][0] < t_fail and second.sent[0][0] >= t_back
     assert second.sent[0][0] - first.sent[-1][0] >= 300_000_000 - P_NS
@@ -480,7 +480,7 @@ def test_bus_failure_closes_reopens_with_backoff_and_resets_inputs():
     # After the reopen the status says why, and that the bus is not healthy, for fault_hold_s.
     status = [(t, d) for t, d in decoded(second.sent, "EST_Status")]
     health = [(t, d) for t, d in decoded(second.sent, "EST_Health")]
-    assert health[0][1]["BusFault"] == BusFault.OPEN_FAILED and health[0][1]["BusErrors"] == 2
+    assert health[0][1]["BusFault"] == BusFault.RECEIVE_FAILED and health[0][1]["BusErrors"] == 2
     assert not status[0][1]["InputsValid"] & 0x80
     t_fault = t_back  # held from the reopen that ended the outage (before: from the failed reopen)
     hold = int(cfg.bus.fault_hold_s * 1e9)
@@ -488,7 +488,7 @@ def test_bus_failure_closes_reopens_with_backoff_and_resets_inputs():
         if t > t_fault + hold:
             assert s["InputsValid"] & 0x81 == 0x81 and h["BusFault"] == 0  # healthy, IMU valid
         else:
-            assert not s["InputsValid"] & 0x80 and h["BusFault"] == BusFault.OPEN_FAILED
+            assert not s["InputsValid"] & 0x80 and h["BusFault"] == BusFault.RECEIVE_FAILED
     assert any(t > t_fault + hold for t, _ in status)
 
 

@@ -66,7 +66,7 @@ def test_tick_sees_frames_stamped_at_or_before_it():
     assert all(v & 1 for v in valid)  # yaw rate slot 0 valid at both ticks
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".trc", ".log.gz"])
 def test_asc_and_blf_logs_give_the_same_estimates(drive, tmp_path, suffix):
     converted = tmp_path / f"drive{suffix}"
     with can.Logger(str(converted)) as writer:
@@ -77,7 +77,9 @@ def test_asc_and_blf_logs_give_the_same_estimates(drive, tmp_path, suffix):
     assert got.frames == ref.frames
     n = min(ref.t_s.size, got.t_s.size)
     assert abs(ref.t_s.size - got.t_s.size) <= 1
-    # the formats store time at µs (asc) or ns (blf) resolution; estimates agree to rounding
+    # every kind python-can reads (a helper's review: the bus replay had stopped reading .csv, .trc
+    # and .gz when both replays were given one path check); they store time at µs (asc, csv, trc)
+    # or ns (blf) resolution: estimates agree to rounding
     np.testing.assert_allclose(got.outputs[:n, Out.BETA], ref.outputs[:n, Out.BETA], atol=1e-6, rtol=0)
 
 

@@ -152,11 +152,11 @@ def test_one_wrong_sample_past_every_check_leaves_the_sideslip_estimate(braking_
 def test_a_stuck_imu_signal_makes_the_sideslip_output_invalid(braking_drive, braking_frames, signal):
     """A sensor that holds its value behind a live sender (sealed, counter running, in range) passed
     every check: stuck a_y or r put β̂ 1–2.9° off with the output valid on the cornering drives
-    (README, "Wrong values that pass every check"). Now the slot is invalid from its tenth identical
+    (README, "Frozen sensors"). Now the slot is invalid from its 13th (a_y) or 10th (r) identical
     sample, and with it the sideslip output."""
     w = rel.stuck_sensor(CFG, braking_frames, read_csv(braking_drive.truth_path), "IMU_Data", signal,
                          rel.WRONG_SAMPLE_T_S)
-    assert w["faults"][3] == 1 and w["detected_s"] <= 0.1
+    assert w["faults"][3] == 1 and w["detected_s"] <= 0.14
     assert w["sideslip_valid_stuck"] < 0.05 < w["sideslip_valid_clean"]
     assert w["violations"] == 0
 

@@ -167,11 +167,13 @@ def test_reads_a_real_cars_candump_log_with_remote_extended_and_error_frames(tmp
     assert np.median(lateness) < 0.01, f"median lateness {np.median(lateness) * 1e3:.1f} ms"
 
 
-def test_reads_asc_logs(tmp_path, channel):
-    path = tmp_path / "drive.asc"
+@pytest.mark.parametrize("suffix", [".asc", ".csv", ".trc", ".log.gz"])
+def test_reads_asc_logs(tmp_path, channel, suffix):
+    """And every other kind python-can reads (.csv, .trc, .gz were refused for a while)."""
+    path = tmp_path / f"drive{suffix}"
     sent = [can.Message(timestamp=10.0 + 0.01 * i, arbitration_id=0x130 + i, data=bytes([i] * 8),
                         is_extended_id=False) for i in range(5)]
-    with can.ASCWriter(str(path)) as w:
+    with can.Logger(str(path)) as w:
         for m in sent:
             w.on_message_received(m)
     rx = Receiver(channel)

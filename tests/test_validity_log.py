@@ -122,8 +122,8 @@ def test_a_sample_stepping_faster_than_the_car_can_names_the_step(caplog):
 
 def test_a_frozen_sensor_is_named_and_valid_again_when_it_moves(caplog):
     """AccelY repeats 2.0 m/s² exactly from frame 20 to 49 while yaw rate and a_x keep moving: from
-    its tenth identical sample (cond.FROZEN_MIN_SAMPLES) the slot is invalid, and valid again at
-    the first sample that differs."""
+    its 13th identical sample (``conditioning._frozen_samples`` for the reference bus) the slot is
+    invalid, and valid again at the first sample that differs."""
     clock = FakeClock()
     t0 = clock.t
     frames = []
@@ -140,10 +140,10 @@ def test_a_frozen_sensor_is_named_and_valid_again_when_it_moves(caplog):
         loop.run(max_cycles=200)
     warnings = [r.getMessage() for r in lines(caplog, "input ", logging.WARNING)]
     assert [w for w in warnings if "frozen" in w] == [
-        "input accel_y (IMU_Data.AccelY) invalid: frozen: 10 samples in a row at exactly 2 m/s², which its "
+        "input accel_y (IMU_Data.AccelY) invalid: frozen: 13 samples in a row at exactly 2 m/s², which its "
         "stated noise makes a chance below 1e-12 (a stuck sensor; not used until it changes)"]
-    # frozen from frame 29 (its tenth 2.0, counting frame 20's) to frame 50
-    assert len(lines(caplog, "input accel_y (IMU_Data.AccelY) valid after 0.2", logging.INFO)) == 1
+    # frozen from frame 32 (its 13th 2.0, counting frame 20's) to frame 50
+    assert len(lines(caplog, "input accel_y (IMU_Data.AccelY) valid after 0.18", logging.INFO)) == 1
 
 
 def test_slot_reason_follows_the_tests_of_input_validity():

@@ -46,9 +46,14 @@ CLASSIC_MAX_DLC = 8
 _TX_FULL_ERRNOS = frozenset({errno.ENOBUFS, errno.EAGAIN})
 #: What python-can raises on failure, plus what a driver may leak through it.
 _BUS_EXCEPTIONS = (can.CanError, OSError, ValueError)
-#: What opening raises for an interface that is not there (yet): a missing can0, an adapter not
-#: plugged in. Anything else (an unknown interface name, a missing driver package) is the config.
-_ABSENT_EXCEPTIONS = (OSError, can.CanInitializationError, can.CanOperationError)
+#: What opening raises for an interface that is not there (yet): a missing can0 (ENODEV), one
+#: that is down, a CAN protocol module not loaded yet (EAFNOSUPPORT), an adapter not plugged in
+#: (python-can's initialisation and operation errors). Anything else is the installation or the
+#: config: an unknown interface name, a missing driver package, or an OSError without an errno
+#: (python-can's "pcanbasic library not found").
+_ABSENT_ERRNOS = frozenset({errno.ENODEV, errno.ENXIO, errno.ENOENT, errno.ENETDOWN, errno.EAFNOSUPPORT,
+                            errno.EBUSY})
+_ABSENT_EXCEPTIONS = (can.CanInitializationError, can.CanOperationError)
 #: Error frames read in one ``recv`` before it gives the loop back its tick (an error storm).
 ERROR_FRAMES_PER_RECV = 1000
 
@@ -121,6 +126,13 @@ def frames_needing_fd(cfg: Config, dbcs, output_frames) -> list[str]:
     return long
 
 
+def _absent(exc: BaseException | None) -> bool:
+    """Whether opening failed because the interface is not there (yet): ``_ABSENT_ERRNOS``."""
+    if isinstance(exc, _ABSENT_EXCEPTIONS):
+        return True
+    return isinstance(exc, OSError) and exc.errno in _ABSENT_ERRNOS
+
+
 def _error_code(exc: BaseException) -> int | None:
     code = getattr(exc, "error_code", None)
     return code if code is not None else getattr(exc, "errno", None)
@@ -174,6 +186,8 @@ class BusLink:
         self._retry_ns = 0
         self._down_since_ns = 0
         self._reopened_ns: int | None = None
+        #: The fault that began the current outage, held again from the reopen that ends it.
+        self._outage_fault = BusFault.NONE
 
     # ------------------------------------------------------------------ state
     @property
@@ -202,10 +216,11 @@ class BusLink:
         """
         try:
             self.bus = self._opener(self.cfg, self._filters)
-        except (BusError, *_ABSENT_EXCEPTIONS) as exc:
+        except (BusError, OSError, *_ABSENT_EXCEPTIONS) as exc:
             cause = exc.__cause__ if isinstance(exc, BusError) else exc
-            if not (retry_if_absent and isinstance(cause, _ABSENT_EXCEPTIONS)):
+            if not (retry_if_absent and _absent(cause)):
                 raise
+            self._outage_fault = BusFault.OPEN_FAILED
             self._schedule_retry(grow=False)
             self._record(BusFault.OPEN_FAILED, exc,
                          f"; starting without it, next try in {self._backoff_s:.2f} s")
@@ -243,7 +258,8 @@ class BusLink:
         now = self._clock.now_ns()
         # The same outage while the bus failed soon after the reopen that ended one (module docstring).
         recent = self._reopened_ns is not None and now - self._reopened_ns <= int(self.cfg.retry_max_s * 1e9)
-        self._schedule_retry(grow=recent or self.fault(now) != BusFault.NONE)
+        self._schedule_retry(grow=recent)
+        self._outage_fault = fault
         self._record(fault, exc, f"; bus closed, reopening in {self._backoff_s:.2f} s")
         self.close()
         self.failures += 1
@@ -259,8 +275,9 @@ class BusLink:
         self.reopens += 1
         now = self._clock.now_ns()
         self._reopened_ns = now
-        # The outage's fault is held from here, so that a reader of the status frames, which are
-        # not sent while the bus is closed, sees why the inputs were reset.
+        # The outage's cause is held from here, so that a reader of the status frames, which are
+        # not sent while the bus is closed, sees why the inputs were reset (not the failed reopens).
+        self.last_fault = self._outage_fault
         self._fault_ns = now
         down_s = (now - self._down_since_ns) * 1e-9
         log.warning("bus %s:%s reopened after %.2f s down", self.cfg.interface, self.cfg.channel, down_s)
