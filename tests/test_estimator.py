@@ -799,7 +799,8 @@ def test_mu_floor_takes_the_track_moment_into_the_axle_split():
 
 @pytest.mark.parametrize("prefix, size", [("S_", cond.N_ST), ("EC_", cond.N_EC)])
 def test_state_and_constant_layouts_do_not_overlap(prefix, size):
-    """Each ``S_*`` / ``EC_*`` index owns as many entries as its comment's "(k)" says (1 without):
+    """Each ``S_*`` / ``EC_*`` index owns as many entries as its comment's "(k)" says (1 without a
+    count or without a comment):
     numba does not check bounds, so an entry written past the end of ``st`` corrupted memory
     (it happened while the frozen-sensor state was added)."""
     import inspect
@@ -807,7 +808,7 @@ def test_state_and_constant_layouts_do_not_overlap(prefix, size):
 
     owned = {}
     for line in inspect.getsource(cond).splitlines():
-        m = re.match(rf"^({prefix}[A-Z0-9_]+) = (\d+)\s+#: (?:\[[^\]]*\] )?(?:\((\d+)\))?", line)
+        m = re.match(rf"^({prefix}[A-Z0-9_]+) = (\d+)(?:\s+#: (?:\[[^\]]*\] )?(?:\((\d+)\))?)?", line)
         if m:
             owned[m.group(1)] = (int(m.group(2)), int(m.group(3) or 1))
     assert len(owned) > 20
