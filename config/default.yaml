@@ -148,7 +148,7 @@ friction:
   lateral_accel_noise_m_s2: 0.0173 # axle lower bound's sigma: thesis §6.2 sigma^2 = 2.99e-4 (as the simulator)
   yaw_rate_noise_rad_s: 0.0173     # the same for r
   imu_period_s: 0.01               # reference DBC IMU_Data cycle, 10 ms
-  frozen_sensor_check: true        # a_x, a_y, r repeating beyond their noise: stuck; false for noise-free logs
+  stuck_sensor_check: true        # a_x, a_y, r repeating beyond their noise, a held wheel against r: stuck; false for noise-free logs
   wheel_speed_noise_m_s: 0.26      # thesis §6.2: sigma^2 = 4 x 0.017 per wheel (as the simulator); wheel-speed sample plausibility
   wheel_speed_period_s: 0.01       # reference DBC WheelSpeeds cycle, 10 ms: the shortest step a sample pair is taken to span
   axle_bound_yaw_accel_cutoff_hz: 5.0  # J_z r_dot / l in the axle split; 0: steady-state split. README "Friction output"

@@ -150,7 +150,7 @@ def cmd_simulate(args) -> int:
     sim = simulate(args.manoeuvre, cfg.vehicle, Path(args.out), seed=args.seed, noise=not args.no_noise)
     print(f"{sim.log_path}, {sim.truth_path}: {args.manoeuvre} simulated in {time.perf_counter() - t0:.1f} s")
     if args.no_noise:
-        print("perfect sensors repeat their values: replay with friction.frozen_sensor_check: false")
+        print("perfect sensors repeat their values: replay with friction.stuck_sensor_check: false")
     return 0
 
 

@@ -61,6 +61,7 @@ from .models.params import (
     STEERING_RATIO,
     TRACK_F,
     TRACK_R,
+    WHEELBASE,
     vehicle_params,
 )
 from .models.pitch import _ax_star, _pitch_corrected_ax
@@ -123,7 +124,8 @@ EC_STEP_NOISE = 28  #: (5) what each of ``STEP_SLOTS`` may step beyond its rate:
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
 EC_MU_READ = 38  #: which μ the sideslip estimator reads, ``MU_READ_*``
 EC_FROZEN_N = 39  #: (5) identical samples in a row that make each of ``STEP_SLOTS`` frozen; 0: not tested
-N_EC = 44
+EC_STEER_HELD_N = 44  #: identical hand-wheel samples before ``_held_steering_check`` tests it; 0: off
+N_EC = 45
 
 #: ``EC_MU_READ``: the baselines read no μ, the paper model the axles' μ, the peaked one the wheels' too.
 MU_READ_NONE, MU_READ_AXLES, MU_READ_WHEELS = 0.0, 1.0, 2.0
@@ -172,6 +174,21 @@ FROZEN_MIN_SAMPLES = 10
 #: A sensor that would repeat with a chance above this per sample (noise below about a quantum: a
 #: hand-wheel angle held still, a coarse signal) is not tested for freezing.
 FROZEN_MAX_REPEAT_CHANCE = 0.5
+#: A hand-wheel angle held to the last bit this long [s] (its message cycles) is tested against the
+#: yaw rate (``_held_steering_check``): a driver rarely holds the wheel that still, a stuck sensor
+#: always does.
+STEER_HELD_S = 0.3
+#: The yaw rate a held wheel is said to disagree with: beyond this factor of the kinematic
+#: u (δ1 − δ2) / l through a first-order lag of the car's yaw response (``STEER_YAW_LAG_S``), plus
+#: the margin, in its direction (or the margin against it) ...
+STEER_YAW_FACTOR = 1.5
+STEER_YAW_MARGIN_RAD_S = math.radians(3.0)
+STEER_YAW_LAG_S = 0.2
+#: ... for this long [s], ...
+STEER_DISAGREE_S = 0.1
+#: ... while the yaw moment of unequal left / right wheel forces stays below this [N·m] (split
+#: braking turns the car under a held wheel).
+STEER_MZ_MAX_N_M = 1000.0
 
 # Estimator state ``st``.
 S_T_PREV = 0  #: [s] time of the previous step (NaN before the first)
@@ -223,7 +240,11 @@ S_STEP_BAD = 118  #: (5) 1 while the newest sample is the one that failed
 S_STEP_FAULTS = 123  #: number of samples of ``STEP_SLOTS`` that failed
 S_STEP_REPEAT = 124  #: (5) how many samples in a row of each of ``STEP_SLOTS`` equal the one before
 S_FROZEN_FAULTS = 129  #: number of times one of ``STEP_SLOTS`` froze (``EC_FROZEN_N`` samples alike)
-N_ST = 130
+S_STEER_DISAGREE = 130  #: [s] how long a held hand-wheel angle has disagreed with the yaw rate
+S_STEER_STUCK = 131  #: 1 from that disagreement's ``STEER_DISAGREE_S`` until the angle changes
+S_STEER_FAULTS = 132  #: number of times a held hand-wheel angle was taken for a stuck one
+S_STEER_R_REF = 133  #: [rad/s] the kinematic yaw rate of the hand-wheel angle through the yaw lag
+N_ST = 134
 
 
 @njit(cache=True)
@@ -330,6 +351,54 @@ def _sample_force(drive, brake, st, i, ec, p):
 
 
 @njit(cache=True)
+def _held_steering_check(values, ec, st, valid, bits, p, dt):
+    """``bits`` (returned) and ``valid`` with the hand-wheel angle invalid while a held value of it
+    is taken for a stuck sensor.
+
+    Its noise is below its resolution, so a held angle repeats and the frozen test cannot tell it
+    from a stuck one. The yaw rate can, in one direction: with the angle held to the last bit for
+    ``EC_STEER_HELD_N`` samples, a yaw rate (measured, prefiltered, of the last step) beyond
+    ``STEER_YAW_FACTOR`` times the kinematic u (δ1 − δ2) / l through the yaw lag plus
+    ``STEER_YAW_MARGIN_RAD_S`` in its direction, or beyond the margin against it, for
+    ``STEER_DISAGREE_S``, is a car turned by more than that wheel, or against it (unless unequal
+    wheel forces turn it, ``STEER_MZ_MAX_N_M``). The other direction, a yaw rate short of the angle's, is what
+    understeer looks like, so a sensor stuck above the true angle is not caught. Cleared when the
+    angle changes."""
+    s = Slot.STEERING_WHEEL_ANGLE
+    j = 3  # its place in STEP_SLOTS
+    held_n = ec[EC_STEER_HELD_N]
+    if held_n <= 0.0:
+        return bits
+    u = st[S_U]
+    moving = valid[s] > 0.5 and u >= ec[EC_MIN_SPEED_SS]
+    if moving:
+        r_kin = u * (values[s] / p[STEERING_RATIO] - st[S_DELTA2]) / p[WHEELBASE]
+        st[S_STEER_R_REF] += (1.0 - math.exp(-dt / STEER_YAW_LAG_S)) * (r_kin - st[S_STEER_R_REF])
+    else:
+        st[S_STEER_R_REF] = 0.0
+    held = moving and st[S_STEP_REPEAT + j] + 1.0 >= held_n
+    if not held:
+        st[S_STEER_DISAGREE] = 0.0
+        st[S_STEER_STUCK] = 0.0
+        return bits
+    if st[S_STEER_STUCK] < 0.5:
+        r = st[S_R]
+        disagree = False
+        if valid[Slot.YAW_RATE] > 0.5 and st[S_R_SEEN] > 0.5 and abs(st[S_MZ]) < STEER_MZ_MAX_N_M:
+            r_ref = st[S_STEER_R_REF]
+            along = r_ref if r >= 0.0 else -r_ref  # the expected yaw rate in r's direction
+            disagree = abs(r) > STEER_YAW_FACTOR * max(along, 0.0) + STEER_YAW_MARGIN_RAD_S
+        st[S_STEER_DISAGREE] = st[S_STEER_DISAGREE] + dt if disagree else 0.0
+        if st[S_STEER_DISAGREE] >= STEER_DISAGREE_S:
+            st[S_STEER_STUCK] = 1.0
+            st[S_STEER_FAULTS] += 1.0
+    if st[S_STEER_STUCK] > 0.5:
+        valid[s] = 0.0
+        bits -= 2.0**s
+    return bits
+
+
+@njit(cache=True)
 def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, out):
     # Step length from the caller's clock, guarded against jumps and repeats.
     dt = t - st[S_T_PREV]
@@ -338,8 +407,8 @@ def _condition(values, t_rx, t, inp, p, ec, st, valid, ss_q, ss_est, fr_meas, ou
     if math.isfinite(t):
         st[S_T_PREV] = t
     st[S_DT] = dt
-    out[Out.INPUT_VALID] = _step_check(values, t_rx, inp, ec, st, valid,
-                                       _input_validity(values, t_rx, t, inp, valid))
+    bits = _step_check(values, t_rx, inp, ec, st, valid, _input_validity(values, t_rx, t, inp, valid))
+    out[Out.INPUT_VALID] = _held_steering_check(values, ec, st, valid, bits, p, dt)
 
     yaw_ok = valid[Slot.YAW_RATE] > 0.5
     ay_ok = valid[Slot.ACCEL_Y] > 0.5
@@ -576,8 +645,9 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None,
                         quanta_si: np.ndarray | None = None) -> np.ndarray:
     """Constants vector ``ec`` (layout ``EC_*``) from the config and its vehicle parameters
     (``models.params.vehicle_params``; computed here when not given). ``quanta_si`` (N_SLOTS,) is
-    each slot's resolution in SI (``io.codec.InputDecoder.quanta_si``); without it, or with
-    ``friction.frozen_sensor_check`` off, no slot is tested for freezing."""
+    each slot's resolution in SI (``io.codec.InputDecoder.quanta_si``); without it (hand-built
+    inputs, which repeat their values), or with ``friction.stuck_sensor_check`` off, no slot is
+    tested for a stuck sensor (frozen IMU, held hand wheel)."""
     ec = np.zeros(N_EC)
     ec[EC_PERIOD] = cfg.loop.period_s
     ec[EC_DT_MAX] = DT_MAX_PERIODS * cfg.loop.period_s
@@ -618,7 +688,8 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None,
     sigmas = np.array((cfg.friction.yaw_rate_noise_rad_s, cfg.friction.lateral_accel_noise_m_s2,
                        cfg.friction.lateral_accel_noise_m_s2, ANGLE_NOISE_RAD, ANGLE_NOISE_RAD))
     ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = STEP_SIGMAS * math.sqrt(2.0) * sigmas
-    if quanta_si is not None and cfg.friction.frozen_sensor_check:
+    if quanta_si is not None and cfg.friction.stuck_sensor_check:
+        ec[EC_STEER_HELD_N] = max(1, round(STEER_HELD_S / cfg.sideslip.steering_period_s))
         # Only the IMU's noise is stated; the steering angles' σ is their resolution (held still,
         # they repeat), so they are not tested.
         for j in range(3):

@@ -414,10 +414,11 @@ class FrictionConfig:
     lateral_accel_noise_m_s2: float = field(default=0.0173, metadata=_range(0.0, None))
     yaw_rate_noise_rad_s: float = field(default=0.0173, metadata=_range(0.0, None))
     imu_period_s: float = field(default=0.01, metadata=_positive())
-    #: Test a_x, a_y and r for a frozen sensor: a run of identical samples that their stated noise
-    #: makes a near impossibility (``conditioning._step_check``). Off for logs of perfect sensors
+    #: Test for stuck sensors: a_x, a_y and r for a run of identical samples that their stated noise
+    #: makes a near impossibility (``conditioning._step_check``), a held hand-wheel angle against
+    #: the yaw rate (``conditioning._held_steering_check``). Off for logs of perfect sensors
     #: (``simulate --no-noise``), which repeat their values.
-    frozen_sensor_check: bool = True
+    stuck_sensor_check: bool = True
     #: Stated wheel-speed noise (1σ per wheel, white) and the wheel-speed message's cycle [s],
     #: behind the plausibility test of each wheel-speed sample against its torques
     #: (``conditioning``, ``filters.friction_pf`` "Implausible forces"): sideslip-kalman-thesis

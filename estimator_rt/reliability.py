@@ -327,10 +327,13 @@ def _resealed(msg, frame: can.Message, signal: str, value: float) -> can.Message
 
 #: [s] When the stuck signals freeze, in log time from start (steady_cornering: its a_y still rising).
 STUCK_T_S = 4.0
-#: Signals held at one value behind a live sender, (message, signal): the IMU's, which the frozen test
-#: covers, and the hand-wheel angle, which it cannot (its noise is below its resolution).
-STUCK_SIGNALS = (("IMU_Data", "AccelY"), ("IMU_Data", "YawRate"), ("IMU_Data", "AccelX"),
-                 ("SteeringAngle", "SteeringWheelAngle"))
+#: Signals held at one value behind a live sender, (drive, message, signal): the IMU's, which the
+#: frozen test covers, and the hand-wheel angle, which the yaw rate covers where the car turns by
+#: more than the held angle does (sine_steer) and not where it turns by less (steady_cornering).
+STUCK_SIGNALS = (("steady_cornering", "IMU_Data", "AccelY"), ("steady_cornering", "IMU_Data", "YawRate"),
+                 ("steady_cornering", "IMU_Data", "AccelX"),
+                 ("steady_cornering", "SteeringAngle", "SteeringWheelAngle"),
+                 ("sine_steer", "SteeringAngle", "SteeringWheelAngle"))
 
 
 def with_stuck_signal(cfg: Config, frames: Sequence[can.Message], message: str, signal: str,
@@ -389,15 +392,16 @@ def stuck_sensor(cfg: Config, frames: Sequence[can.Message], truth: dict, messag
 
 def fault_counts(estimator: Estimator) -> tuple[int, int, int, int]:
     """(wheel-force faults seen, all wheels; steps of the prefiltered r no car can make; samples
-    of a_x, a_y, r or a steering angle refused for their step; times a_x, a_y or r froze),
-    ``friction_pf``, ``axle_bound`` and ``conditioning._step_check``."""
-    from .conditioning import S_FROZEN_FAULTS, S_STEP_FAULTS
+    of a_x, a_y, r or a steering angle refused for their step; times a sensor was taken for stuck:
+    a_x, a_y or r frozen, a held hand-wheel angle against the yaw rate), ``friction_pf``,
+    ``axle_bound`` and ``conditioning._step_check`` / ``_held_steering_check``."""
+    from .conditioning import S_FROZEN_FAULTS, S_STEER_FAULTS, S_STEP_FAULTS
     from .filters.axle_bound import AB_R_IMPLAUSIBLE
     from .filters.friction_pf import EF_IMPLAUSIBLE
 
     st = estimator.conditioning_state
     return (int(estimator.friction.est[:, EF_IMPLAUSIBLE].sum()), int(estimator._ab[AB_R_IMPLAUSIBLE]),
-            int(st[S_STEP_FAULTS]), int(st[S_FROZEN_FAULTS]))
+            int(st[S_STEP_FAULTS]), int(st[S_FROZEN_FAULTS] + st[S_STEER_FAULTS]))
 
 
 def wrong_sample(cfg: Config, frames: Sequence[can.Message], truth: dict, message: str, signal: str,
@@ -753,15 +757,17 @@ def reliability_report(cfg: Config, work_dir: Path, fuzz_frames: int = 400_000,
                      f"{w['false_wrong_s']:.3f} s (clean {w['false_clean_s']:.3f} s); β off the "
                      f"clean replay by at most {w['beta_off_deg']:.3f}°, sideslip invalid "
                      f"{w['sideslip_invalid_ticks']} ticks; faults seen (wheel force, yaw-rate "
-                     f"steps, input steps, frozen) {w['faults_wrong']}; violations {w['violations_wrong']}"))
-    say("simulating steady_cornering")
-    corner = simulate("steady_cornering", cfg.vehicle, work_dir / "sim", seed=0, noise=True)
-    corner_frames, corner_truth = list(read_log(corner.log_path)), read_csv(corner.truth_path)
-    for message, signal in STUCK_SIGNALS:
-        say(f"stuck {signal}")
-        w = stuck_sensor(cfg, corner_frames, corner_truth, message, signal, STUCK_T_S)
-        res.setdefault("stuck_signals", []).append(w)
-        rows.append((f"{signal} stuck from {STUCK_T_S:g} s (steady_cornering)",
+                     f"steps, input steps, stuck) {w['faults_wrong']}; violations {w['violations_wrong']}"))
+    drives = {}
+    for name, message, signal in STUCK_SIGNALS:
+        if name not in drives:
+            say(f"simulating {name}")
+            sim_d = simulate(name, cfg.vehicle, work_dir / "sim", seed=0, noise=True)
+            drives[name] = list(read_log(sim_d.log_path)), read_csv(sim_d.truth_path)
+        say(f"stuck {signal} ({name})")
+        w = stuck_sensor(cfg, *drives[name], message, signal, STUCK_T_S)
+        res.setdefault("stuck_signals", []).append({"drive": name, **w})
+        rows.append((f"{signal} stuck from {STUCK_T_S:g} s ({name})",
                      "held behind a live sender: sealed, counter running, inside the DBC range",
                      ("not detected" if math.isinf(w["detected_s"])
                       else f"slot invalid {w['detected_s']:.3f} s after the freeze")

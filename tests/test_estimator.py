@@ -16,7 +16,7 @@ from estimator_rt.estimator import Estimator, _axle_mu, _wheel_mu
 from estimator_rt.filters import friction_pf as fpf
 from estimator_rt.filters import sideslip_pf as spf
 from estimator_rt.models import single_track
-from estimator_rt.models.params import R_S, ROLL_GRADIENT, TRACK_R, vehicle_params
+from estimator_rt.models.params import R_S, ROLL_GRADIENT, STEERING_RATIO, TRACK_R, WHEELBASE, vehicle_params
 from estimator_rt.models.pitch import pitch_corrected_ax
 from estimator_rt.models.roll import _ay_star, _roll_gain_measured
 from estimator_rt.models.wheel_loads import _wheel_loads
@@ -297,6 +297,38 @@ def test_an_imu_sample_repeated_exactly_is_a_frozen_sensor():
         else:
             assert all(ay_ok) and st[cond.S_FROZEN_FAULTS] == 0
     assert st[cond.S_STEP_REPEAT + j] == 0
+
+
+@pytest.mark.parametrize("r_deg_s, stuck", [(0.0, False), (-1.5, False), (13.0, False), (16.0, True),
+                                             (-12.0, True)])
+def test_a_held_hand_wheel_is_stuck_when_the_car_turns_by_more_or_against_it(r_deg_s, stuck):
+    """At 20 m/s with the hand wheel held at 10° (road wheel 0.95°: 7.1 °/s kinematic): a yaw rate
+    short of that (understeer, or none), or within 1.5 × 7.1 + 3 = 13.6 °/s of it, leaves it valid;
+    16 °/s, or −12 °/s (against it), makes it invalid after 0.3 s held + 0.1 s, and a new angle
+    makes it valid again."""
+    ec = cond.estimator_constants(CFG, PV, np.full(N_SLOTS, 0.001))
+    st = cond.new_state()
+    st[cond.S_U], st[cond.S_R], st[cond.S_R_SEEN], st[cond.S_MZ] = 20.0, math.radians(r_deg_s), 1.0, 0.0
+    values, valid = np.zeros(N_SLOTS), np.ones(N_SLOTS)
+    values[Slot.STEERING_WHEEL_ANGLE] = math.radians(10.0)
+    # the wheel has been there a while: the lagged kinematic yaw rate has settled
+    st[cond.S_STEER_R_REF] = 20.0 * math.radians(10.0) / PV[STEERING_RATIO] / PV[WHEELBASE]
+    j = cond.STEP_SLOTS.index(Slot.STEERING_WHEEL_ANGLE)
+    bad = []
+    for k in range(250):  # 1 s of 4 ms ticks, a new identical sample every 10 ms
+        st[cond.S_STEP_REPEAT + j] = k * 4 // 10
+        valid[:] = 1.0
+        cond._held_steering_check(values, ec, st, valid, 0.0, PV, 0.004)
+        bad.append(valid[Slot.STEERING_WHEEL_ANGLE] == 0.0)
+    if not stuck:
+        assert not any(bad)
+        return
+    first = bad.index(True)
+    assert 0.38 <= first * 0.004 <= 0.6 and all(bad[first:]) and st[cond.S_STEER_FAULTS] == 1
+    st[cond.S_STEP_REPEAT + j] = 0  # the angle changed
+    valid[:] = 1.0
+    cond._held_steering_check(values, ec, st, valid, 0.0, PV, 0.004)
+    assert valid[Slot.STEERING_WHEEL_ANGLE] == 1.0
 
 
 def test_fixed_mu_used_counts_only_the_mu_the_model_reads():

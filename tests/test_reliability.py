@@ -161,6 +161,20 @@ def test_a_stuck_imu_signal_makes_the_sideslip_output_invalid(braking_drive, bra
     assert w["violations"] == 0
 
 
+def test_a_stuck_hand_wheel_the_car_turns_against_makes_the_sideslip_output_invalid(tmp_path):
+    """The hand-wheel angle held from 4 s of sine_steer put β̂ 2.86° (RMSE) off with the output
+    valid; now the held angle is taken for stuck once the yaw rate turns against it, and the
+    output is invalid on all but the first ~5 % of the ticks after the freeze."""
+    from estimator_rt.sim import simulate
+
+    sim = simulate("sine_steer", CFG.vehicle, tmp_path, seed=0, noise=True)
+    w = rel.stuck_sensor(CFG, list(read_log(sim.log_path)), read_csv(sim.truth_path), "SteeringAngle",
+                         "SteeringWheelAngle", 4.0)
+    assert w["faults"][3] == 1 and w["detected_s"] < 2.0  # 1.33 s: the car must turn against the held angle
+    assert w["sideslip_valid_stuck"] < 0.06 and w["sideslip_valid_clean"] > 0.99
+    assert w["violations"] == 0
+
+
 def test_non_finite_filters_reinitialise_count_and_recover(braking_frames):
     dec = InputDecoder(CFG, DBCS)
     est = Estimator(CFG, dec.timeouts_s, dec.mapped)

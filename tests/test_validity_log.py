@@ -218,10 +218,10 @@ def cornering_frames(tmp_path_factory):
     return list(read_log(sim.log_path))
 
 
-def run_drive(frames, clock, cycles, fail_at=()):
+def run_drive(frames, clock, cycles, fail_at=(), frozen_check=False):
     bus = FakeBus(clock, [(int(round(m.timestamp * 1e9)), m) for m in frames], record=False)
     decoder, encoder = load_codec(CFG)
-    est = FailingEstimator(CFG, decoder, clock, fail_at=fail_at, keep_outputs=True)
+    est = FailingEstimator(CFG, decoder, clock, fail_at=fail_at, keep_outputs=True, frozen_check=frozen_check)
     link = BusLink(CFG.bus, decoder.can_filters, opener=lambda _c, _f: bus, clock=clock)
     link.open()
     loop = Loop(CFG, est, decoder, encoder, link, clock=clock)
@@ -254,6 +254,28 @@ def test_sideslip_invalid_because_an_input_is_names_the_input(cornering_frames, 
     for r in lines(caplog, "friction output"):
         if "invalid: inputs" in r.getMessage():
             assert "accel_y" in r.getMessage() and r.levelno == logging.WARNING
+
+
+def test_a_held_hand_wheel_the_yaw_rate_disagrees_with_is_named(tmp_path, caplog):
+    """The hand-wheel angle stuck from 4 s of sine_steer (sealed, counter running): once held for
+    0.3 s with the car turning against it, the slot is invalid and the log says why."""
+    from estimator_rt.offline import read_log
+    from estimator_rt.reliability import with_stuck_signal
+    from estimator_rt.sim import simulate
+
+    sim = simulate("sine_steer", CFG.vehicle, tmp_path, seed=0, noise=True)
+    frames, _ = with_stuck_signal(CFG, list(read_log(sim.log_path)), "SteeringAngle", "SteeringWheelAngle",
+                                  4.0)
+    clock = FakeClock(int(round(frames[0].timestamp * 1e9)) - P_NS)
+    with caplog.at_level(logging.DEBUG, logger=LOGGER):
+        run_drive(frames, clock, int(7.0 / (P_NS * 1e-9)), frozen_check=True)
+    stuck = [r.getMessage() for r in lines(caplog, "input steering_wheel_angle", logging.WARNING)]
+    assert len(stuck) == 1 and re.fullmatch(
+        r"input steering_wheel_angle \(SteeringAngle\.SteeringWheelAngle\) invalid: held at exactly "
+        r"-?[\d.]+ rad for \d+ samples while the yaw rate, -?[\d.]+ °/s, says the car turns by more than "
+        r"that at [\d.]+ m/s \(a stuck sensor, or a spin; not used until it changes\)", stuck[0]), stuck
+    assert any("sideslip output invalid: inputs steering_wheel_angle invalid" in r.getMessage()
+               for r in lines(caplog, "sideslip output", logging.WARNING))
 
 
 def test_a_failed_step_is_said_by_the_outputs_it_invalidates(cornering_frames, caplog):
