@@ -130,7 +130,7 @@ def run(cfg: Config, *, interface: str | None = None, channel: str | None = None
     if long and not bus_cfg.fd:
         raise ConfigError(str(cfg.source), "bus.fd", f"{', '.join(long)} longer than 8 bytes: needs fd: true")
     estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
-    link = BusLink(bus_cfg, decoder.can_filters)
+    link = BusLink(bus_cfg, decoder.can_filters, background_open=True)
     notifier = notifier or Notifier()
     loop = Loop(cfg, estimator, decoder, encoder, link)
 

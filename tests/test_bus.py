@@ -328,3 +328,42 @@ def test_a_new_outage_after_a_healthy_spell_starts_at_the_initial_back_off():
     clock.t += int(0.2e9)
     assert not link.send(_frame(0x300)) and not link.is_open
     assert link._backoff_s == 0.1
+
+
+def test_the_service_reopens_in_a_thread_of_its_own():
+    """A reopen ran in the loop thread, so an interface that blocks while it opens (python-can's
+    slcan sleeps 2 s) stopped the loop and its watchdog pings, and systemd killed the service (a
+    reviewing helper's finding). With background_open, recv returns at once while a thread opens,
+    waits out its timeout instead of spinning, and takes the bus over when the thread is done; a
+    failed background open backs off as one in the loop thread does."""
+    import threading
+
+    clock = Clock()
+    release = threading.Event()
+    results = [OSError(errno.ENODEV, "gone"), ScriptedBus()]
+
+    def slow_opener(_cfg, _filters):
+        assert release.wait(5.0)
+        item = results.pop(0)
+        if isinstance(item, Exception):
+            raise item
+        return item
+
+    link = BusLink(BusConfig(retry_initial_s=0.1, retry_max_s=5.0), opener=lambda *_: ScriptedBus(
+        rx=[can.CanOperationError("down")]), clock=clock, background_open=True)
+    link.open()
+    link._opener = slow_opener
+    link.recv(0.004)  # fails: closed, first retry after 0.1 s
+    clock.t += int(0.1e9)
+    assert link.recv(0.004) is None and link._opening is not None  # the thread is opening
+    t0 = clock.t
+    assert link.recv(0.004) is None and clock.t - t0 == 4_000_000  # waited out its timeout
+    release.set()
+    link._opening.join(5.0)
+    assert link.recv(0.004) is None and not link.is_open and link.last_fault == BusFault.OPEN_FAILED
+    assert link._backoff_s == 0.2
+    clock.t += int(0.2e9)
+    link.recv(0.004)  # the second thread opens at once (released)
+    link._opening.join(5.0)
+    link.recv(0.004)
+    assert link.is_open and link.reopens == 1 and link.last_fault == BusFault.RECEIVE_FAILED

@@ -6,8 +6,11 @@ turns every way of failing to open into one ``BusError``.
 
 ``BusLink`` is what the loop holds. Its ``recv`` and ``send`` never raise: a failed receive or a
 failed send (other than a full transmit queue) closes the bus, counts the error and records its
-``BusFault``; the bus is then reopened from inside ``recv`` — the loop thread, in its slack
-time — with exponential back-off (``bus.retry_initial_s`` doubling to ``bus.retry_max_s``).
+``BusFault``; the bus is then reopened from inside ``recv`` with exponential back-off
+(``bus.retry_initial_s`` doubling to ``bus.retry_max_s``). The service reopens in a thread of its
+own (``background_open``), so that an interface that blocks while it opens (python-can's slcan
+sleeps 2 s) holds up neither the loop nor its watchdog pings; ``recv`` takes the bus over once
+that thread is done.
 While it is closed nothing is sent. SocketCAN error frames (python-can delivers them unless
 ``ignore_rx_error_frames``) are counted; bus-off is reported but not reopened for, because the
 kernel restarts the controller itself (``ip link set can0 type can restart-ms 100``).
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import threading
 from collections.abc import Callable, Sequence
 from enum import IntEnum
 
@@ -56,6 +60,8 @@ _ABSENT_ERRNOS = frozenset({errno.ENODEV, errno.ENXIO, errno.ENOENT, errno.ENETD
 _ABSENT_EXCEPTIONS = (can.CanInitializationError, can.CanOperationError)
 #: Error frames read in one ``recv`` before it gives the loop back its tick (an error storm).
 ERROR_FRAMES_PER_RECV = 1000
+#: [s] How long ``close`` waits for a reopen in flight, to shut down what it brings.
+CLOSE_WAIT_S = 3.0
 
 
 class BusFault(IntEnum):
@@ -150,6 +156,8 @@ class BusLink:
         ``open_bus`` by default; tests inject failing or fake buses.
     clock : optional
         ``now_ns`` and ``sleep`` (``clock.SystemClock``); shared with the loop.
+    background_open : bool, optional
+        Reopen in a thread of its own (the service); False: in the caller's (tests, tools).
 
     Attributes
     ----------
@@ -168,7 +176,7 @@ class BusLink:
 
     def __init__(self, cfg: BusConfig, can_filters: Sequence[dict] | None = None, *,
                  opener: Callable[[BusConfig, Sequence[dict] | None], can.BusABC] = open_bus,
-                 clock=SYSTEM_CLOCK):
+                 clock=SYSTEM_CLOCK, background_open: bool = False):
         self.cfg = cfg
         self._filters = list(can_filters) if can_filters else None
         self._opener = opener
@@ -188,6 +196,10 @@ class BusLink:
         self._reopened_ns: int | None = None
         #: The fault that began the current outage, held again from the reopen that ends it.
         self._outage_fault = BusFault.NONE
+        self._background = background_open
+        self._opening: threading.Thread | None = None
+        #: What the opening thread got: (bus, None) or (None, exception).
+        self._opened: tuple | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -230,7 +242,14 @@ class BusLink:
                  len(self._filters) if self._filters else "no")
 
     def close(self) -> None:
-        """Shut the bus down (idempotent)."""
+        """Shut the bus down (idempotent), and one a reopen still in flight brings (its thread is
+        given ``CLOSE_WAIT_S``)."""
+        opening, self._opening = self._opening, None
+        if opening is not None:
+            opening.join(CLOSE_WAIT_S)
+            late = self._opened[0] if self._opened is not None else None
+            if late is not None:
+                late.shutdown()
         bus, self.bus = self.bus, None
         if bus is not None:
             try:
@@ -265,13 +284,34 @@ class BusLink:
         self.failures += 1
         self._down_since_ns = self._clock.now_ns()
 
-    def _try_reopen(self) -> None:
+    def _open_in_background(self) -> None:
         try:
-            self.bus = self._opener(self.cfg, self._filters)
-        except (BusError, *_BUS_EXCEPTIONS) as exc:
+            self._opened = (self._opener(self.cfg, self._filters), None)
+        except Exception as exc:  # whatever it is, the loop thread reports it
+            self._opened = (None, exc)
+
+    def _try_reopen(self) -> None:
+        if self._background:
+            if self._opening is None:
+                self._opened = None
+                self._opening = threading.Thread(target=self._open_in_background, name="bus-reopen",
+                                                 daemon=True)
+                self._opening.start()
+                return
+            if self._opening.is_alive():
+                return
+            self._opening = None
+            bus, exc = self._opened
+        else:
+            try:
+                bus, exc = self._opener(self.cfg, self._filters), None
+            except (BusError, *_BUS_EXCEPTIONS) as caught:
+                bus, exc = None, caught
+        if exc is not None:
             self._schedule_retry(grow=True)
             self._record(BusFault.OPEN_FAILED, exc, f"; next try in {self._backoff_s:.2f} s")
             return
+        self.bus = bus
         self.reopens += 1
         now = self._clock.now_ns()
         self._reopened_ns = now
@@ -293,11 +333,13 @@ class BusLink:
         bus = self.bus
         if bus is None:
             now = self._clock.now_ns()
-            if now >= self._retry_ns:
+            if now >= self._retry_ns or self._opening is not None:
                 self._try_reopen()
                 if self.bus is not None:
                     return None
-            wait_s = min(timeout_s, max(self._retry_ns - self._clock.now_ns(), 0) * 1e-9)
+            # While a thread opens the bus, wait out the timeout: the loop would spin on it otherwise.
+            wait_s = timeout_s if self._opening is not None else \
+                min(timeout_s, max(self._retry_ns - self._clock.now_ns(), 0) * 1e-9)
             if wait_s > 0.0:
                 self._clock.sleep(wait_s)
             return None
