@@ -124,7 +124,7 @@ EC_STEP_NOISE = 28  #: (5) what each of ``STEP_SLOTS`` may step beyond its rate:
 EC_STEP_CYCLE = 33  #: [s] (5) its message cycle: the least time two of its samples are taken to span
 EC_MU_READ = 38  #: which μ the sideslip estimator reads, ``MU_READ_*``
 EC_FROZEN_N = 39  #: (5) identical samples in a row that make each of ``STEP_SLOTS`` frozen; 0: not tested
-EC_STEER_HELD_N = 44  #: identical hand-wheel samples before ``_held_steering_check`` tests it; 0: off
+EC_STEER_CHECK = 44  #: 1: ``_held_steering_check`` tests a held hand-wheel angle against the yaw rate
 N_EC = 45
 
 #: ``EC_MU_READ``: the baselines read no μ, the paper model the axles' μ, the peaked one the wheels' too.
@@ -174,13 +174,13 @@ FROZEN_MIN_SAMPLES = 10
 #: A sensor that would repeat with a chance above this per sample (noise below about a quantum: a
 #: hand-wheel angle held still, a coarse signal) is not tested for freezing.
 FROZEN_MAX_REPEAT_CHANCE = 0.5
-#: A hand-wheel angle held to the last bit this long [s] (its message cycles) is tested against the
+#: A hand-wheel angle held to the last bit this long [s] while driving is tested against the
 #: yaw rate (``_held_steering_check``): a driver rarely holds the wheel that still, a stuck sensor
 #: always does.
 STEER_HELD_S = 0.3
 #: The yaw rate a held wheel is said to disagree with: beyond this factor of the kinematic
 #: u (δ1 − δ2) / l through a first-order lag of the car's yaw response (``STEER_YAW_LAG_S``), plus
-#: the margin, in its direction (or the margin against it) ...
+#: the margin, in its direction (or the margin against it, going forwards) ...
 STEER_YAW_FACTOR = 1.5
 STEER_YAW_MARGIN_RAD_S = math.radians(3.0)
 STEER_YAW_LAG_S = 0.2
@@ -243,8 +243,9 @@ S_FROZEN_FAULTS = 129  #: number of times one of ``STEP_SLOTS`` froze (``EC_FROZ
 S_STEER_DISAGREE = 130  #: [s] how long a held hand-wheel angle has disagreed with the yaw rate
 S_STEER_STUCK = 131  #: 1 from that disagreement's ``STEER_DISAGREE_S`` until the angle changes
 S_STEER_FAULTS = 132  #: number of times a held hand-wheel angle was taken for a stuck one
-S_STEER_R_REF = 133  #: [rad/s] the kinematic yaw rate of the hand-wheel angle through the yaw lag
-N_ST = 134
+S_STEER_R_REF = 133  #: [rad/s] the hand wheel's kinematic yaw rate through the yaw lag (NaN: restart)
+S_STEER_HELD = 134  #: [s] how long the hand-wheel angle has been held to the last bit while driving
+N_ST = 135
 
 
 @njit(cache=True)
@@ -356,38 +357,45 @@ def _held_steering_check(values, ec, st, valid, bits, p, dt):
     is taken for a stuck sensor.
 
     Its noise is below its resolution, so a held angle repeats and the frozen test cannot tell it
-    from a stuck one. The yaw rate can, in one direction: with the angle held to the last bit for
-    ``EC_STEER_HELD_N`` samples, a yaw rate (measured, prefiltered, of the last step) beyond
+    from a stuck one. The yaw rate can, in part: with the angle held to the last bit for
+    ``STEER_HELD_S`` of driving, a yaw rate (measured, prefiltered, of the last step) beyond
     ``STEER_YAW_FACTOR`` times the kinematic u (δ1 − δ2) / l through the yaw lag plus
-    ``STEER_YAW_MARGIN_RAD_S`` in its direction, or beyond the margin against it, for
-    ``STEER_DISAGREE_S``, is a car turned by more than that wheel, or against it (unless unequal
-    wheel forces turn it, ``STEER_MZ_MAX_N_M``). The other direction, a yaw rate short of the angle's, is what
-    understeer looks like, so a sensor stuck above the true angle is not caught. Cleared when the
-    angle changes."""
+    ``STEER_YAW_MARGIN_RAD_S`` in its direction, or beyond the margin against it while a_y* says
+    the car goes forwards (reversing turns it against the wheel, and the unsigned wheel speeds do
+    not tell), for ``STEER_DISAGREE_S``, is a car turned by more than that wheel turns it, or
+    against it (unless unequal wheel forces do, ``STEER_MZ_MAX_N_M``; an unknown moment is no
+    test). A yaw rate short of the angle's is what understeer looks like, so a sensor stuck
+    above the true angle is not caught. Cleared when the angle changes. The hold and the yaw lag
+    start afresh whenever the car is below the sideslip filter's speed or the angle invalid."""
     s = Slot.STEERING_WHEEL_ANGLE
     j = 3  # its place in STEP_SLOTS
-    held_n = ec[EC_STEER_HELD_N]
-    if held_n <= 0.0:
+    if ec[EC_STEER_CHECK] < 0.5:
         return bits
     u = st[S_U]
-    moving = valid[s] > 0.5 and u >= ec[EC_MIN_SPEED_SS]
-    if moving:
-        r_kin = u * (values[s] / p[STEERING_RATIO] - st[S_DELTA2]) / p[WHEELBASE]
+    if not (valid[s] > 0.5 and u >= ec[EC_MIN_SPEED_SS]):
+        st[S_STEER_R_REF] = np.nan
+        st[S_STEER_HELD] = 0.0
+        st[S_STEER_DISAGREE] = 0.0
+        st[S_STEER_STUCK] = 0.0
+        return bits
+    r_kin = u * (values[s] / p[STEERING_RATIO] - st[S_DELTA2]) / p[WHEELBASE]
+    if math.isfinite(st[S_STEER_R_REF]):
         st[S_STEER_R_REF] += (1.0 - math.exp(-dt / STEER_YAW_LAG_S)) * (r_kin - st[S_STEER_R_REF])
-    else:
-        st[S_STEER_R_REF] = 0.0
-    held = moving and st[S_STEP_REPEAT + j] + 1.0 >= held_n
-    if not held:
+    else:  # starting afresh: as if the wheel had been where it is
+        st[S_STEER_R_REF] = r_kin
+    st[S_STEER_HELD] = st[S_STEER_HELD] + dt if st[S_STEP_REPEAT + j] > 0.5 else 0.0
+    if st[S_STEER_HELD] < STEER_HELD_S:
         st[S_STEER_DISAGREE] = 0.0
         st[S_STEER_STUCK] = 0.0
         return bits
     if st[S_STEER_STUCK] < 0.5:
         r = st[S_R]
-        disagree = False
-        if valid[Slot.YAW_RATE] > 0.5 and st[S_R_SEEN] > 0.5 and abs(st[S_MZ]) < STEER_MZ_MAX_N_M:
-            r_ref = st[S_STEER_R_REF]
-            along = r_ref if r >= 0.0 else -r_ref  # the expected yaw rate in r's direction
-            disagree = abs(r) > STEER_YAW_FACTOR * max(along, 0.0) + STEER_YAW_MARGIN_RAD_S
+        along = st[S_STEER_R_REF] if r >= 0.0 else -st[S_STEER_R_REF]  # the expected r in r's direction
+        # Turning against the wheel is a stuck sensor only going forwards: reversing does it too, and
+        # the unsigned wheel speeds do not tell; a_y* = u r says forwards, −u r backwards.
+        forwards = along >= 0.0 or st[S_AY] * r > 0.0
+        disagree = (valid[Slot.YAW_RATE] > 0.5 and st[S_R_SEEN] > 0.5 and abs(st[S_MZ]) < STEER_MZ_MAX_N_M
+                    and forwards and abs(r) > STEER_YAW_FACTOR * max(along, 0.0) + STEER_YAW_MARGIN_RAD_S)
         st[S_STEER_DISAGREE] = st[S_STEER_DISAGREE] + dt if disagree else 0.0
         if st[S_STEER_DISAGREE] >= STEER_DISAGREE_S:
             st[S_STEER_STUCK] = 1.0
@@ -689,7 +697,7 @@ def estimator_constants(cfg: Config, params: np.ndarray | None = None,
                        cfg.friction.lateral_accel_noise_m_s2, ANGLE_NOISE_RAD, ANGLE_NOISE_RAD))
     ec[EC_STEP_NOISE:EC_STEP_NOISE + 5] = STEP_SIGMAS * math.sqrt(2.0) * sigmas
     if quanta_si is not None and cfg.friction.stuck_sensor_check:
-        ec[EC_STEER_HELD_N] = max(1, round(STEER_HELD_S / cfg.sideslip.steering_period_s))
+        ec[EC_STEER_CHECK] = 1.0
         # Only the IMU's noise is stated; the steering angles' σ is their resolution (held still,
         # they repeat), so they are not tested.
         for j in range(3):
@@ -706,6 +714,7 @@ def new_state() -> np.ndarray:
     st[S_T_PREV] = np.nan
     st[S_U] = np.nan
     st[S_U_LAG] = np.nan
+    st[S_STEER_R_REF] = np.nan
     st[S_W_T:S_W_T + 4] = np.nan
     st[S_FX:S_FX + 4] = np.nan
     st[S_FXB:S_FXB + 4] = np.nan

@@ -238,9 +238,9 @@ class ValidityLog:
         unit = _UNITS[Slot(s)]
         if s == Slot.STEERING_WHEEL_ANGLE and st[cond.S_STEER_STUCK] > 0.5:
             return (f"held at exactly {st[cond.S_STEP_RAW + j]:.4g} {unit} for "
-                    f"{st[cond.S_STEP_REPEAT + j] + 1.0:.0f} samples while the yaw rate, "
-                    f"{math.degrees(st[cond.S_R]):.3g} °/s, says the car turns by more than that at "
-                    f"{st[cond.S_U]:.3g} m/s (a stuck sensor, or a spin; not used until it changes)")
+                    f"{st[cond.S_STEER_HELD]:.2f} s while the yaw rate, "
+                    f"{math.degrees(st[cond.S_R]):.3g} °/s, turns the car by more than that angle does "
+                    f"at {st[cond.S_U]:.3g} m/s (a stuck sensor, or a spin; not used until it changes)")
         frozen_n = ec[cond.EC_FROZEN_N + j]
         if frozen_n > 0.0 and st[cond.S_STEP_REPEAT + j] + 1.0 >= frozen_n:
             return (f"frozen: {st[cond.S_STEP_REPEAT + j] + 1.0:.0f} samples in a row at exactly "

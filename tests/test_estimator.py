@@ -299,36 +299,61 @@ def test_an_imu_sample_repeated_exactly_is_a_frozen_sensor():
     assert st[cond.S_STEP_REPEAT + j] == 0
 
 
-@pytest.mark.parametrize("r_deg_s, stuck", [(0.0, False), (-1.5, False), (13.0, False), (16.0, True),
-                                             (-12.0, True)])
-def test_a_held_hand_wheel_is_stuck_when_the_car_turns_by_more_or_against_it(r_deg_s, stuck):
-    """At 20 m/s with the hand wheel held at 10° (road wheel 0.95°: 7.1 °/s kinematic): a yaw rate
-    short of that (understeer, or none), or within 1.5 × 7.1 + 3 = 13.6 °/s of it, leaves it valid;
-    16 °/s, or −12 °/s (against it), makes it invalid after 0.3 s held + 0.1 s, and a new angle
-    makes it valid again."""
+def _held_wheel(u_m_s, wheel_deg, r_deg_s, seconds=1.0, settled=True, valid_from=0.0, forwards=True):
+    """Ticks of 4 ms at which ``_held_steering_check`` finds the hand wheel stuck, with the angle
+    held (a new identical sample every 10 ms) at ``u_m_s`` and yaw rate ``r_deg_s``, the slot
+    valid from ``valid_from`` s; ``settled``: the lagged kinematic yaw rate has settled before."""
     ec = cond.estimator_constants(CFG, PV, np.full(N_SLOTS, 0.001))
     st = cond.new_state()
-    st[cond.S_U], st[cond.S_R], st[cond.S_R_SEEN], st[cond.S_MZ] = 20.0, math.radians(r_deg_s), 1.0, 0.0
-    values, valid = np.zeros(N_SLOTS), np.ones(N_SLOTS)
-    values[Slot.STEERING_WHEEL_ANGLE] = math.radians(10.0)
-    # the wheel has been there a while: the lagged kinematic yaw rate has settled
-    st[cond.S_STEER_R_REF] = 20.0 * math.radians(10.0) / PV[STEERING_RATIO] / PV[WHEELBASE]
+    st[cond.S_U], st[cond.S_R], st[cond.S_R_SEEN], st[cond.S_MZ] = u_m_s, math.radians(r_deg_s), 1.0, 0.0
+    st[cond.S_AY] = (1.0 if forwards else -1.0) * u_m_s * st[cond.S_R]  # a_y* = u r going forwards
+    values = np.zeros(N_SLOTS)
+    values[Slot.STEERING_WHEEL_ANGLE] = math.radians(wheel_deg)
+    if settled:
+        delta = values[Slot.STEERING_WHEEL_ANGLE] / PV[STEERING_RATIO]
+        st[cond.S_STEER_R_REF] = u_m_s * delta / PV[WHEELBASE]
     j = cond.STEP_SLOTS.index(Slot.STEERING_WHEEL_ANGLE)
     bad = []
-    for k in range(250):  # 1 s of 4 ms ticks, a new identical sample every 10 ms
+    for k in range(int(seconds / 0.004)):
         st[cond.S_STEP_REPEAT + j] = k * 4 // 10
-        valid[:] = 1.0
+        valid = np.ones(N_SLOTS)
+        if k * 0.004 < valid_from:
+            valid[Slot.STEERING_WHEEL_ANGLE] = 0.0
         cond._held_steering_check(values, ec, st, valid, 0.0, PV, 0.004)
-        bad.append(valid[Slot.STEERING_WHEEL_ANGLE] == 0.0)
+        bad.append(valid[Slot.STEERING_WHEEL_ANGLE] == 0.0 and k * 0.004 >= valid_from)
+    return bad, ec, st, values, valid
+
+
+@pytest.mark.parametrize("r_deg_s, forwards, stuck", [(0.0, True, False), (-1.5, True, False),
+                                                       (13.0, True, False), (16.0, True, True),
+                                                       (-4.0, True, True), (-7.1, False, False)])
+def test_a_held_hand_wheel_is_stuck_when_the_car_turns_by_more_or_against_it(r_deg_s, forwards, stuck):
+    """At 20 m/s with the hand wheel held at 10° (road wheel 0.95°: 7.1 °/s kinematic): a yaw rate
+    short of that (understeer, or none), or within 1.5 × 7.1 + 3 = 13.6 °/s, leaves it valid;
+    16 °/s, or 4 °/s against it going forwards, makes it invalid after 0.3 s held + 0.1 s, and a
+    new angle makes it valid again. Reversing (a_y* = −u r) turns the car against the wheel: valid
+    (a helper's review)."""
+    bad, ec, st, values, valid = _held_wheel(20.0, 10.0, r_deg_s, forwards=forwards)
     if not stuck:
         assert not any(bad)
         return
     first = bad.index(True)
-    assert 0.38 <= first * 0.004 <= 0.6 and all(bad[first:]) and st[cond.S_STEER_FAULTS] == 1
-    st[cond.S_STEP_REPEAT + j] = 0  # the angle changed
+    assert 0.4 <= first * 0.004 <= 0.45 and all(bad[first:]) and st[cond.S_STEER_FAULTS] == 1
+    st[cond.S_STEP_REPEAT + cond.STEP_SLOTS.index(Slot.STEERING_WHEEL_ANGLE)] = 0  # the angle changed
     valid[:] = 1.0
     cond._held_steering_check(values, ec, st, valid, 0.0, PV, 0.004)
     assert valid[Slot.STEERING_WHEEL_ANGLE] == 1.0
+
+
+def test_a_held_hand_wheel_starts_afresh_after_a_gap_or_from_rest():
+    """A reviewing helper's cases: the hold and the yaw lag used to run on through an invalid slot
+    (a late frame) or a stop, so the same angle afterwards read as held long since against a lag
+    restarted at 0: a kinematic yaw rate alone, or pulling away at full lock, was 'stuck'. Now both
+    start afresh with the car moving and the slot valid."""
+    r_kin = math.degrees(20.0 * math.radians(10.0) / PV[STEERING_RATIO] / PV[WHEELBASE])
+    assert not any(_held_wheel(20.0, 10.0, r_kin, settled=False, valid_from=0.5)[0])
+    full_lock = math.degrees(3.0 * math.tan(math.radians(380.0) / PV[STEERING_RATIO]) / PV[WHEELBASE])
+    assert not any(_held_wheel(3.0, 380.0, full_lock, settled=False)[0])
 
 
 def test_fixed_mu_used_counts_only_the_mu_the_model_reads():

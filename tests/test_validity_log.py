@@ -272,8 +272,8 @@ def test_a_held_hand_wheel_the_yaw_rate_disagrees_with_is_named(tmp_path, caplog
     stuck = [r.getMessage() for r in lines(caplog, "input steering_wheel_angle", logging.WARNING)]
     assert len(stuck) == 1 and re.fullmatch(
         r"input steering_wheel_angle \(SteeringAngle\.SteeringWheelAngle\) invalid: held at exactly "
-        r"-?[\d.]+ rad for \d+ samples while the yaw rate, -?[\d.]+ °/s, says the car turns by more than "
-        r"that at [\d.]+ m/s \(a stuck sensor, or a spin; not used until it changes\)", stuck[0]), stuck
+        r"-?[\d.]+ rad for [\d.]+ s while the yaw rate, -?[\d.]+ °/s, turns the car by more than that "
+        r"angle does at [\d.]+ m/s \(a stuck sensor, or a spin; not used until it changes\)", stuck[0]), stuck
     assert any("sideslip output invalid: inputs steering_wheel_angle invalid" in r.getMessage()
                for r in lines(caplog, "sideslip output", logging.WARNING))
 
