@@ -277,6 +277,13 @@ def _input_validity(values, t_rx, t, inp, valid):
 
 
 @njit(cache=True)
+def _frozen(ec, st, j):
+    """Whether the ``j``-th of ``STEP_SLOTS`` is frozen now: ``EC_FROZEN_N`` samples alike."""
+    frozen_n = ec[EC_FROZEN_N + j]
+    return frozen_n > 0.0 and st[S_STEP_REPEAT + j] + 1.0 >= frozen_n
+
+
+@njit(cache=True)
 def _step_check(values, t_rx, inp, ec, st, valid, bits):
     """``valid`` and the INPUT_VALID bitmask ``bits`` with each of ``STEP_SLOTS`` invalid while its
     newest sample is one that stepped faster than the car can, or while it is frozen (returned:
@@ -317,9 +324,7 @@ def _step_check(values, t_rx, inp, ec, st, valid, bits):
                 st[S_STEP_ACC_T + j] = t_rx[s]
             else:
                 st[S_STEP_FAULTS] += 1.0
-        frozen_n = ec[EC_FROZEN_N + j]
-        frozen = frozen_n > 0.0 and st[S_STEP_REPEAT + j] + 1.0 >= frozen_n
-        if valid[s] > 0.5 and (st[S_STEP_BAD + j] > 0.5 or frozen):
+        if valid[s] > 0.5 and (st[S_STEP_BAD + j] > 0.5 or _frozen(ec, st, j)):
             valid[s] = 0.0
             bits -= 2.0**s
     return bits

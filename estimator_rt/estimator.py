@@ -221,6 +221,18 @@ class Estimator:
         self.out = new_outputs()
         self.reset()
 
+    def warm_up(self) -> None:
+        """Compile or load every kernel of a step before the first real one, then start clean.
+
+        One step on empty inputs runs all its numba kernels (compiled on first call, or loaded
+        from the numba cache), and so does a refill of the sideslip normals; ``reset`` then
+        restores the filters' seeded initial state (and an empty normal buffer), so the first real
+        step is the same as without the warm-up. The live loop and the offline replay call it."""
+        self.step(InputState(), 0.0)
+        if self.refill_normals is not None:
+            self.refill_normals()
+        self.reset()
+
     def reset(self) -> None:
         """Back to the state after construction: filters re-seeded, no history."""
         self.sideslip.reset()

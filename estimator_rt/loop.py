@@ -270,17 +270,11 @@ class Loop:
     def warm_up(self) -> None:
         """Compile or load every kernel of a cycle before the first tick, then start clean.
 
-        One estimator step on empty inputs runs all its numba kernels (compiled on first call,
-        or loaded from the numba cache), and so do a refill of the sideslip normals (2.5 ms on
-        its first call here, once the first cycle's largest part) and one decode per mapped
-        message; ``reset`` then restores the filters' seeded initial state (and an empty normal
-        buffer), so the first real tick is the same as offline's first tick.
+        ``Estimator.warm_up`` (one step on empty inputs and a refill of the sideslip normals,
+        2.5 ms on its first call here, once the first cycle's largest part; then a reset, so the
+        first real tick is the same as offline's first tick) and one decode per mapped message.
         """
-        self.estimator.step(InputState(), 0.0)
-        refill = getattr(self.estimator, "refill_normals", None)
-        if refill is not None:
-            refill()
-        self.estimator.reset()
+        self.estimator.warm_up()
         self.decoder.warm_up()
         window_stats(self.cpu_ns, 0, 0, self._scratch, self._stats)
         _validity_changed(self._invalid_out, self._validity)  # both new_outputs: no change

@@ -190,11 +190,9 @@ def replay(frames: Iterable[can.Message], cfg: Config, on_step=None) -> OfflineR
     decoder = InputDecoder(cfg)
     estimator = Estimator(cfg, decoder.timeouts_s, decoder.mapped, decoder.quanta_si)
     state = InputState()
-    # Compile (or load from the cache) every kernel before the first frame is read, so that a
-    # first run's compile time is not taken for replay time by the reader's progress line; reset
-    # restores the seeded initial state, as the live loop's warm-up does.
-    estimator.step(state, 0.0)
-    estimator.reset()
+    # Every kernel compiled (or loaded from the cache) before the first frame is read, so that a
+    # first run's compile time is not taken for replay time by the reader's progress line.
+    estimator.warm_up()
     decoder.warm_up()
     period = cfg.loop.period_s
     jump_s = stamp_jump_s(decoder, period)

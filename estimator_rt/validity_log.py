@@ -241,8 +241,7 @@ class ValidityLog:
                     f"{st[cond.S_STEER_HELD]:.2f} s while the yaw rate, "
                     f"{math.degrees(st[cond.S_R]):.3g} °/s, turns the car by more than that angle does "
                     f"at {st[cond.S_U]:.3g} m/s (a stuck sensor, or a spin; not used until it changes)")
-        frozen_n = ec[cond.EC_FROZEN_N + j]
-        if frozen_n > 0.0 and st[cond.S_STEP_REPEAT + j] + 1.0 >= frozen_n:
+        if cond._frozen(ec, st, j):
             return (f"frozen: {st[cond.S_STEP_REPEAT + j] + 1.0:.0f} samples in a row at exactly "
                     f"{st[cond.S_STEP_RAW + j]:.4g} {unit}, which its stated noise makes a chance below "
                     f"{cond.FROZEN_CHANCE:.0e} (a stuck sensor; not used until it changes)")
