@@ -271,7 +271,7 @@ def _soak(frames, seconds: float) -> dict:
     while time.perf_counter() < t_end:
         base = rounds * span
         i = 0
-        t_round = time.perf_counter()
+        t_round = time.thread_time()
         n0 = rig.cycles
         while i < len(frames):
             while i < len(frames) and frames[i].timestamp - t0 + base < rig.t_s:
@@ -280,7 +280,7 @@ def _soak(frames, seconds: float) -> dict:
                 i += 1
             rig.tick()
         rig.decoder.reset_checks()  # the drive starts over with its first counters
-        step_us.append((time.perf_counter() - t_round) / (rig.cycles - n0) * 1e6)
+        step_us.append((time.thread_time() - t_round) / (rig.cycles - n0) * 1e6)
         rss_kb.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
         rounds += 1
     return {"rounds": rounds, "rss_kb": rss_kb, "step_us": step_us, "violations": rig.violations,
@@ -297,9 +297,11 @@ def _check_soak(res: dict) -> None:
     assert np.median(res["step_us"][-k:]) < 1.5 * np.median(res["step_us"][:k]), res["step_us"]
 
 
-# Wall time per tick: on this VM the host's speed can step for seconds (a run here went from 40 to
-# 65 µs per tick after 7 rounds and stayed there; the same code, run again, was flat at 39 µs).
-# A growth this test is for shows in the rerun as well.
+# Time per tick is the thread's CPU time, as the timing budget's: on this VM the host's speed can
+# step for seconds in wall time (a run here went from 40 to 65 µs per tick after 7 rounds and
+# stayed there, the same code run again was flat at 39 µs; a CI dry run of 2026-12-24 failed the
+# five-minute soak on 45 → 79 µs, which passed alone right after). A growth this test is for
+# shows in CPU time, and in the rerun as well.
 @pytest.mark.flaky(reruns=1)
 def test_soak_short(braking_frames):
     _check_soak(_soak(braking_frames, 8.0))
