@@ -367,3 +367,42 @@ def test_the_service_reopens_in_a_thread_of_its_own():
     link._opening.join(5.0)
     link.recv(0.004)
     assert link.is_open and link.reopens == 1 and link.last_fault == BusFault.RECEIVE_FAILED
+
+
+def test_the_service_shuts_a_failed_bus_down_in_a_thread_of_its_own():
+    """A failed bus was shut down in the loop thread, so a driver whose port hangs in shutdown
+    held up the loop once per outage. With background_open the loop goes on at once, the reopen
+    does not wait for it, and close() at the end waits for the shutdown."""
+    import threading
+
+    release = threading.Event()
+    shut = threading.Event()
+
+    class HangingBus(ScriptedBus):
+        def shutdown(self):
+            assert release.wait(5.0)
+            shut.set()
+
+    clock = Clock()
+    link = BusLink(BusConfig(retry_initial_s=0.1, retry_max_s=5.0), opener=lambda *_: HangingBus(
+        rx=[can.CanOperationError("down")]), clock=clock, background_open=True)
+    link.open()
+    t0 = time.monotonic()
+    assert link.recv(0.004) is None and not link.is_open and link.failures == 1
+    assert time.monotonic() - t0 < 1.0 and not shut.is_set()  # not waited for
+    clock.t += int(0.1e9)
+    link.recv(0.004)
+    link._opening.join(5.0)
+    link.recv(0.004)
+    assert link.is_open and link.reopens == 1 and not shut.is_set()
+    release.set()
+    link.close()
+    assert shut.is_set()
+
+
+def test_without_background_open_a_failed_bus_is_shut_down_at_once():
+    bus = ScriptedBus(rx=[can.CanOperationError("down")])
+    link = BusLink(BusConfig(), opener=lambda *_: bus, clock=Clock())
+    link.open()
+    link.recv(0.004)
+    assert bus.closed and not link.is_open

@@ -10,7 +10,8 @@ failed send (other than a full transmit queue) closes the bus, counts the error 
 (``bus.retry_initial_s`` doubling to ``bus.retry_max_s``). The service reopens in a thread of its
 own (``background_open``), so that an interface that blocks while it opens (python-can's slcan
 sleeps 2 s) holds up neither the loop nor its watchdog pings; ``recv`` takes the bus over once
-that thread is done.
+that thread is done. For the same reason it shuts a failed bus down in a thread too (a driver
+whose port hangs can block there as well); ``close`` at the end waits for those threads.
 While it is closed nothing is sent. SocketCAN error frames (python-can delivers them unless
 ``ignore_rx_error_frames``) are counted; bus-off is reported but not reopened for, because the
 kernel restarts the controller itself (``ip link set can0 type can restart-ms 100``).
@@ -60,7 +61,8 @@ _ABSENT_ERRNOS = frozenset({errno.ENODEV, errno.ENXIO, errno.ENOENT, errno.ENETD
 _ABSENT_EXCEPTIONS = (can.CanInitializationError, can.CanOperationError)
 #: Error frames read in one ``recv`` before it gives the loop back its tick (an error storm).
 ERROR_FRAMES_PER_RECV = 1000
-#: [s] How long ``close`` waits for a reopen in flight, to shut down what it brings.
+#: [s] How long ``close`` waits for a reopen in flight, to shut down what it brings, and for
+#: the shutdowns of failed buses still running.
 CLOSE_WAIT_S = 3.0
 
 
@@ -107,6 +109,13 @@ def open_bus(cfg: BusConfig, can_filters: Sequence[dict] | None = None) -> can.B
         return can.Bus(**kwargs)
     except (*_BUS_EXCEPTIONS, ImportError, TypeError) as exc:
         raise BusError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}") from exc
+
+
+def _shut_down(bus: can.BusABC) -> None:
+    try:
+        bus.shutdown()
+    except _BUS_EXCEPTIONS as exc:
+        log.debug("bus shutdown: %s", exc)
 
 
 def frames_needing_fd(cfg: Config, dbcs, output_frames) -> list[str]:
@@ -200,6 +209,8 @@ class BusLink:
         self._opening: threading.Thread | None = None
         #: What the opening thread got: (bus, None) or (None, exception).
         self._opened: tuple | None = None
+        #: Threads shutting failed buses down (background_open), until they are done.
+        self._closing: list[threading.Thread] = []
 
     # ------------------------------------------------------------------ state
     @property
@@ -249,13 +260,23 @@ class BusLink:
             opening.join(CLOSE_WAIT_S)
             late = self._opened[0] if self._opened is not None else None
             if late is not None:
-                late.shutdown()
+                _shut_down(late)
         bus, self.bus = self.bus, None
         if bus is not None:
-            try:
-                bus.shutdown()
-            except _BUS_EXCEPTIONS as exc:
-                log.debug("bus shutdown: %s", exc)
+            _shut_down(bus)
+        closing, self._closing = self._closing, []
+        for thread in closing:
+            thread.join(CLOSE_WAIT_S)
+
+    def _discard(self, bus: can.BusABC) -> None:
+        """Shut down a bus that failed: in a thread of its own with ``background_open``."""
+        if not self._background:
+            _shut_down(bus)
+            return
+        self._closing = [t for t in self._closing if t.is_alive()]
+        thread = threading.Thread(target=_shut_down, args=(bus,), name="bus-close", daemon=True)
+        thread.start()
+        self._closing.append(thread)
 
     def _record(self, fault: BusFault, exc: object, then: str = "") -> None:
         now = self._clock.now_ns()
@@ -280,7 +301,9 @@ class BusLink:
         self._schedule_retry(grow=recent)
         self._outage_fault = fault
         self._record(fault, exc, f"; bus closed, reopening in {self._backoff_s:.2f} s")
-        self.close()
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            self._discard(bus)
         self.failures += 1
         self._down_since_ns = self._clock.now_ns()
 
