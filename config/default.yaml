@@ -35,7 +35,8 @@ signals:
 # Input message -> end-to-end checks (MessageCheckConfig; a message left out is not checked).
 # checksum: none | crc8_j1850 | xor, over every byte but checksum_signal's (an 8-bit byte);
 # a mismatch drops the frame. counter_signal: a repeat of the previous counter drops the frame,
-# a skip is counted. min_interval_s: frames sooner than this are counted as too fast (0: off).
+# a skip is counted. min_interval_s: frames sooner than this are counted as early (0: off); the
+# service's summary line reports both counts ("N counter skips, M early").
 # Off by default: the reference bus seals every input with counter + CRC-8 (dbc/estimator_rt.dbc,
 # io/e2e.py), but frames built by hand in tests are unsealed. For the reference bus use (min
 # interval = half the DBC GenMsgCycleTime):

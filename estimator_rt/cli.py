@@ -154,6 +154,16 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _can_plot() -> bool:
+    """Whether matplotlib imports; if not, say how to install it."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        print("estimator-rt: plotting needs matplotlib: pip install 'estimator-rt[plot]'", file=sys.stderr)
+        return False
+    return True
+
+
 def cmd_evaluate(args) -> int:
     from .report import evaluation_table, load_aligned, plot_evaluation
 
@@ -162,12 +172,9 @@ def cmd_evaluate(args) -> int:
     if args.plot:
         # matplotlib adds .png to a name without a suffix itself; say the file it writes.
         png = Path(args.plot) if Path(args.plot).suffix else Path(f"{args.plot}.png")
-        try:
-            plot_evaluation(a, png, title=Path(args.estimates).stem)
-        except ImportError:
-            print("estimator-rt: plotting needs matplotlib: pip install 'estimator-rt[plot]'",
-                  file=sys.stderr)
+        if not _can_plot():
             return 1
+        plot_evaluation(a, png, title=Path(args.estimates).stem)
         print(f"plot: {png}")
     return 0
 
@@ -179,6 +186,8 @@ def cmd_demo(args) -> int:
 
     if _unknown_manoeuvre(args.manoeuvres):
         return 2
+    if not _can_plot():  # before any work: every manoeuvre ends in a PNG
+        return 1
     cfg = _config(args.config)
     out = Path(args.out)
     for name in args.manoeuvres:
@@ -206,9 +215,6 @@ def cmd_bench(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.all_estimators:
-        if args.what != "accuracy":
-            print("estimator-rt: --all-estimators goes with `bench accuracy`", file=sys.stderr)
-            return 2
         from .comparison import bench_all_estimators
 
         return bench_all_estimators(cfg, out, args.seed, args.steps, _machine())
@@ -366,7 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=_int_from(1), default=20000, help="iterations per timing")
     s.add_argument("--seed", type=_int_from(0), default=0)
     s.add_argument("--all-estimators", action="store_true",
-                   help="with accuracy: every sideslip estimator (issue 7) in one table, a PNG per manoeuvre")
+                   help="with accuracy only: every sideslip estimator (issue 7) in one table instead of the "
+                        "accuracy tables, a PNG per manoeuvre")
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("demo", help="simulate drives, replay them offline, print accuracy, write PNGs")
@@ -389,8 +396,9 @@ def main(argv: list[str] | None = None) -> int:
             and not Path(out).is_dir():
         print(f"estimator-rt: --out {out}: exists and is not a directory", file=sys.stderr)
         return 2
-    if args.func is cmd_bench and args.all_estimators and args.what not in ("accuracy", "all"):
-        print("estimator-rt: --all-estimators applies to bench accuracy (and all) only", file=sys.stderr)
+    if args.func is cmd_bench and args.all_estimators and args.what != "accuracy":
+        print("estimator-rt: --all-estimators goes with `bench accuracy` only (it replaces its tables "
+              "with every sideslip estimator's)", file=sys.stderr)
         return 2
     try:
         return args.func(args)

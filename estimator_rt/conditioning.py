@@ -1,6 +1,6 @@
 """Input conditioning: one tick's InputState → validated SI quantities for both filters.
 
-Runs once per cycle before the filters (DESIGN.md, "conditioning"): input validity and its
+Runs once per cycle before the filters (docs/DESIGN.md, "conditioning"): input validity and its
 bitmask, the step length, road-wheel angles, causal prefilters on a_x, a_y and r, roll-corrected
 a_y* (eq. 6; roll from the roll gradient or from the roll mode, ``models.roll``), optionally
 pitch-corrected a_x* (``models.pitch``), vertical wheel loads (thesis eq. 49), longitudinal tyre

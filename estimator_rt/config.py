@@ -167,7 +167,8 @@ class MessageCheckConfig:
     (estimator_rt.io.e2e), ``xor`` the XOR of those bytes. With ``counter_signal`` set, a frame
     repeating the previous frame's counter is dropped (a stuck or replayed sender); a counter that
     skips values is accepted and counted (frames get lost on a real bus). A frame arriving sooner
-    than ``min_interval_s`` after the previous accepted one is counted as too fast (0: off).
+    than ``min_interval_s`` after the previous accepted one is counted as early (0: off); both
+    counts are in the loop's summary line.
     """
 
     checksum: Literal["none", "crc8_j1850", "xor"] = "none"
@@ -220,8 +221,9 @@ class RealtimeConfig:
     #: time, every gc_interval_s (0: never collect).
     gc_freeze: bool = True
     gc_interval_s: float = field(default=1.0, metadata=_range(0.0, None))
-    #: numba cache directory (NUMBA_CACHE_DIR) for a read-only installation; null keeps numba's
-    #: choice (the environment's NUMBA_CACHE_DIR, else __pycache__ beside the sources).
+    #: numba cache directory (NUMBA_CACHE_DIR) for a read-only installation, relative to the
+    #: config file; null keeps numba's choice (the environment's NUMBA_CACHE_DIR, else
+    #: __pycache__ beside the sources).
     numba_cache_dir: str | None = None
 
 
@@ -284,7 +286,7 @@ class SideslipConfig:
     #: Spread of the paper's resampling "around the recent best estimate" (step 7).
     resample_spread_v_y_m_s: float = field(default=0.02, metadata=_range(0.0, None))
     resample_spread_r_rad_s: float = field(default=0.002, metadata=_range(0.0, None))
-    #: Cut-off of the causal first-order low-pass on a_y and r (replaces the paper's
+    #: Cut-off of the causal first-order low-pass on a_x, a_y and r (replaces the paper's
     #: non-causal phase-lag-free prefilters); 0 disables it.
     prefilter_cutoff_hz: float = field(default=10.0, metadata=_range(0.0, None))
     #: "friction": tyre saturation uses μ̂ per axle from the friction filter; "fixed": fixed_mu.
@@ -347,7 +349,7 @@ class SideslipConfig:
     #: front wheel on its side unless its own lower bound μ_lo exceeds it by this margin; else a
     #: wheel that is not confident takes its confident axle neighbour's μ̂ unless its μ_lo or
     #: |F_x| / F_z exceeds that μ̂ by this margin: then it is on the higher-μ side of a μ-split and
-    #: takes ``mu_fixed`` (``estimator._wheel_mu``).
+    #: takes ``fixed_mu`` (``estimator._wheel_mu``).
     mu_split_margin: float = field(default=0.1, metadata=_range(0.0, 3.0))
     #: Which sideslip estimator runs: this particle filter, or one of the literature's
     #: (issue 7; ``sideslip_estimators.ESTIMATORS``), tuned by ``baselines``.
@@ -660,6 +662,11 @@ def load_config(path: str | Path) -> Config:
     vehicle = _load_vehicle(raw.pop("vehicle"), file) if "vehicle" in raw else VehicleConfig()
     cfg = _build(Config, raw, file, "", file.parent)
     cfg = dataclasses.replace(cfg, vehicle=vehicle, source=file)
+    cache = cfg.realtime.numba_cache_dir
+    if cache is not None:
+        # Relative to the config file, as the vehicle and DBC paths: the service's cwd is /.
+        cfg = dataclasses.replace(cfg, realtime=dataclasses.replace(
+            cfg.realtime, numba_cache_dir=str(file.parent / Path(cache).expanduser())))
     _check_consistency(cfg, file)
     return cfg
 

@@ -168,7 +168,7 @@ def _fill_outputs(ec, st, ss_est, fr_est, axle_lower, out):
         out[Out.MU_CONF_FL + k] = fr_est[k, fpf.EF_CONF]
         out[Out.MU_STATE_FL + k] = fr_est[k, fpf.EF_STATE]
         out[Out.MU_LOWER_FL + k] = fr_est[k, fpf.EF_LOWER]
-        if fr_est[k, fpf.EF_UPDATED] > 0.5:
+        if fr_est[k, fpf.EF_OPEN] > 0.5:
             bits += 2.0**k
     out[Out.FRICTION_VALID] = bits
     out[Out.MU_LOWER_AXLE_FRONT] = axle_lower[0]
@@ -217,7 +217,6 @@ class Estimator:
         self._ec = cond.estimator_constants(cfg, self.params, quanta_si)
         self._st = cond.new_state()
         self._valid = np.zeros(N_SLOTS)
-        self._dt = np.zeros(1)
         self.out = new_outputs()
         self.reset()
 

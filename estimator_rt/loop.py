@@ -1,6 +1,6 @@
 """The live loop: absolute deadlines, drain the bus between them, step, publish, measure.
 
-One thread does all of it (DESIGN.md, "Data flow of one cycle"). It sleeps to the next deadline,
+One thread does all of it (docs/DESIGN.md, "Data flow of one cycle"). It sleeps to the next deadline,
 then drains ``BusLink.recv`` without waiting and decodes each frame that arrived before the
 deadline (by its receive timestamp) into the ``InputState``; then it steps the estimator once
 with ``t_s`` = that deadline (the tick semantics of ``offline``: a tick sees the frames received
@@ -312,17 +312,20 @@ class Loop:
         st[Status.LATENESS_MAX_S] = late_max * 1e-9
 
     def summary(self) -> str:
-        """One line: cycles, misses, CPU and lateness over the summary history, bus, frames."""
+        """One line: cycles, misses, CPU and lateness over the summary history, frames and what the
+        decoder found in them (with E2E checks: frames after lost ones, frames early), bus."""
         n = self.cpu_ns.shape[0]
         cpu_max, cpu_p99 = self.stats_ns(self.cpu_ns, n)
         late_max, late_p99 = self.stats_ns(self.lateness_ns, n)
         now = self.clock.now_ns()
         fault = self.link.fault(now)
         bus = "ok" if self.link.healthy(now) else (fault.name.lower() if fault else "closed")
+        dec = self.decoder
+        e2e = f", {dec.counter_skips} counter skips, {dec.too_fast} early" if dec.checked_messages else ""
         return (f"cycles {self.cycles}, missed {self.missed}, cpu p99 {cpu_p99 / 1e3:.0f} us max "
                 f"{cpu_max / 1e3:.0f} us, late p99 {late_p99 / 1e3:.0f} us max {late_max / 1e3:.0f} us "
                 f"(last {min(self.cycles, n)} cycles), frames {self.frames_rx} ({self.frames_bad} bad, "
-                f"{self.frames_stale} stale), "
+                f"{self.frames_stale} stale), {dec.values_out_of_range} values out of range{e2e}, "
                 f"bus {bus}, {self.link.errors} bus errors, {self.send_failures} unsent")
 
     # ------------------------------------------------------------------ the loop

@@ -71,7 +71,8 @@ class OfflineResult:
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """Frames of a candump ``.log``, ``.asc`` or ``.blf`` file, in file order.
+    """Frames of a CAN log of any kind python-can reads (``logfile``; candump ``.log``, ``.asc``,
+    ``.blf``, ``.csv``, ``.db``, ``.trc``, ``.mf4``, and ``.gz`` of any), in file order.
 
     Raises
     ------

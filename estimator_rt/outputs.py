@@ -46,7 +46,6 @@ class Out(IntEnum):
 
 
 N_OUT = len(Out)
-MU = np.array([Out.MU_FL + i for i in range(4)], dtype=np.int64)
 MU_CONF = np.array([Out.MU_CONF_FL + i for i in range(4)], dtype=np.int64)
 MU_STATE = np.array([Out.MU_STATE_FL + i for i in range(4)], dtype=np.int64)
 MU_LOWER = np.array([Out.MU_LOWER_FL + i for i in range(4)], dtype=np.int64)

@@ -21,7 +21,6 @@ class Progress:
 
     def __init__(self, label: str, *, after_s: float = 2.0, stream=None):
         self.label = label
-        self.after_s = after_s
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.t0 = time.monotonic()

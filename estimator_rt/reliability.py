@@ -14,8 +14,13 @@ Each part returns plain numbers that ``estimator-rt bench reliability`` puts in 
 - ``wrong_sample``: the same drive with one sealed, in-range but wrong sample (a torque, the yaw
   rate, a wheel speed); the lower bounds on μ_max beside the undisturbed replay's, and how long
   they claim more than the simulator's true μ;
+- ``stuck_sensor``: a live sender whose sensor value freezes (sealed, counter running); how soon
+  the frozen-sensor checks refuse the slot and what β̂ does meanwhile;
+- ``check_cost``: decode time per frame with and without the E2E checks;
 - ``flood``: the live loop on a ``virtual`` bus while another thread sends ~4000 irrelevant
-  frames/s; every cycle must still send.
+  frames/s; every cycle must still send;
+- ``service_fault``: the ``run`` service under SIGHUP and a missing or unwritable numba cache;
+  ``_corrupt_filters``: NaN particles in both filters.
 """
 
 from __future__ import annotations

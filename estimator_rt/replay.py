@@ -139,7 +139,6 @@ class _StatusLine:
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
         self.every_s = every_s if every_s is not None else (0.25 if self.tty else 10.0)
         self.next_s = time.monotonic() + self.every_s
-        self.drawn = False
 
     def update(self, text: str, final: bool = False) -> None:
         now = time.monotonic()
@@ -151,7 +150,6 @@ class _StatusLine:
         else:
             self.stream.write(text + "\n")
         self.stream.flush()
-        self.drawn = True
 
 
 def play(log_path: str | Path, bus: can.BusABC, *, speed: float = 1.0, loop: bool = False,

@@ -16,9 +16,6 @@ log = logging.getLogger(__name__)
 OVERLAP_WARN_FRACTION = 0.9
 
 WHEELS = ("fl", "fr", "rl", "rr")
-#: The config default of ``friction.claim_confidence``: from this confidence a wheel's μ̂ is
-#: claimed (availability state 2), the threshold the tables name.
-CONFIDENT = 0.5
 #: Road friction at or above this is "high μ" (dry tarmac) in the per-surface figures.
 HIGH_MU = 0.8
 #: A claimed μ̂ further than this from the truth is "confidently wrong" (issue #9).

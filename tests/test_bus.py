@@ -1,8 +1,9 @@
 """Tests of estimator_rt.io.bus: opening from config, filters, failure and recovery, fault codes.
 
-Bus behaviour runs on python-can's ``virtual`` interface (this host has no SocketCAN; see
-shared/notes/vcan-vm.md). SocketCAN-specific errors (error frames, a full transmit queue) come
-from a fake bus that raises what python-can's socketcan interface raises.
+Bus behaviour runs on python-can's ``virtual`` interface (the development host has no SocketCAN;
+the SocketCAN tests run in a qemu guest, tests/test_vcan.py). SocketCAN-specific errors (error
+frames, a full transmit queue) come from a fake bus that raises what python-can's socketcan
+interface raises.
 """
 
 from __future__ import annotations

@@ -316,8 +316,9 @@ def test_out_of_dbc_range_decodes_nan_and_counts():
         assert state.t_rx_s[Slot.YAW_RATE] == 2.0
         if check:
             assert np.isnan(state.value[Slot.YAW_RATE]) and dec.out_of_range[Slot.YAW_RATE] == 1
+            assert dec.values_out_of_range == 1  # what the loop's summary line reports
         else:
-            assert state.value[Slot.YAW_RATE] == pytest.approx(163.83) and dec.out_of_range.sum() == 0
+            assert state.value[Slot.YAW_RATE] == pytest.approx(163.83) and dec.values_out_of_range == 0
 
 
 # ------------------------------------------------------------------ signal maps shipped in config/

@@ -127,6 +127,7 @@ def test_decoder_drops_bad_checksum_and_repeated_counter_counts_skips_and_bursts
     assert dec.decode(IMU, _imu(6), 0.041, state)  # 1 ms after the previous: too fast, counted
     assert dec.check_counts[m].tolist() == [1, 1, 1, 1]
     assert (dec.rejected_checksum, dec.rejected_counter, dec.accepted) == (1, 1, 4)
+    assert (dec.counter_skips, dec.too_fast) == (1, 1)  # what the loop's summary line reports
     assert not dec.decode(IMU, _imu(6), 0.05, state)
     dec.reset_checks()  # after a bus loss the sender may resume with any counter
     assert dec.decode(IMU, _imu(6), 0.06, state)

@@ -32,7 +32,7 @@ def test_default_yaml_spells_out_every_dataclass_default():
     """config/default.yaml is the documentation of the defaults: it must equal them."""
     raw = yaml.safe_load(DEFAULT.read_text())
     defaults = config_as_dict(Config())
-    for section in ("bus", "loop", "sideslip", "friction", "outputs"):
+    for section in ("bus", "loop", "sideslip", "friction", "outputs", "realtime", "checks"):
         assert raw[section] == defaults[section], section
     evoque = yaml.safe_load((ROOT / "config" / "vehicles" / "evoque.yaml").read_text())
     assert evoque == config_as_dict(VehicleConfig())
@@ -90,6 +90,17 @@ def test_partial_config_takes_defaults(tmp_path):
     cfg = load_config(write(tmp_path, "sideslip: {particles: 100}\n"))
     assert cfg.sideslip.particles == 100 and cfg.sideslip.weight_r == Config().sideslip.weight_r
     assert cfg.vehicle == VehicleConfig()
+
+
+def test_numba_cache_dir_is_relative_to_the_config_file(tmp_path, monkeypatch):
+    """It was taken relative to the working directory, which is / under systemd."""
+    monkeypatch.chdir(ROOT)
+    sub = tmp_path / "etc"
+    sub.mkdir()
+    cfg = load_config(write(sub, "realtime: {numba_cache_dir: cache/numba}\n"))
+    assert cfg.realtime.numba_cache_dir == str(sub.resolve() / "cache" / "numba")
+    cfg = load_config(write(sub, "realtime: {numba_cache_dir: /var/cache/x}\n"))
+    assert cfg.realtime.numba_cache_dir == "/var/cache/x"
 
 
 def test_cli_bad_config_is_one_line_and_exit_2(tmp_path):

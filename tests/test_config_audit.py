@@ -237,3 +237,21 @@ def test_a_config_that_maps_no_input_is_refused(tmp_path, capsys):
 def test_demo_refuses_an_unknown_manoeuvre_before_any_work(tmp_path, capsys):
     rc, err = _cli(capsys, "demo", "--out", str(tmp_path), "--manoeuvres", "straight", "nosuch")
     assert rc == 2 and "unknown manoeuvre 'nosuch'" in err and not any(tmp_path.iterdir())
+
+
+def test_demo_without_matplotlib_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    """A helper's audit: demo without matplotlib ran the first drive and ended in a traceback."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import raises ImportError
+    rc, err = _cli(capsys, "demo", "--out", str(tmp_path), "--manoeuvres", "straight")
+    assert rc == 1
+    assert err.strip() == "estimator-rt: plotting needs matplotlib: pip install 'estimator-rt[plot]'"
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("what", ["all", "perf"])
+def test_all_estimators_goes_with_bench_accuracy_only(tmp_path, capsys, what):
+    """`bench all --all-estimators` was let through by main and refused by the command."""
+    rc, err = _cli(capsys, "bench", what, "--all-estimators", "--out", str(tmp_path))
+    assert rc == 2 and "--all-estimators goes with `bench accuracy` only" in err

@@ -88,7 +88,7 @@ def test_steady_cornering_outputs_are_complete_and_valid():
     assert abs(np.mean(out[-250:, Out.BETA]) - math.atan2(V_SS, U)) < math.radians(0.1)
     assert last[Out.YAW_RATE] == pytest.approx(R_SS, abs=0.005)
     # No longitudinal slip: friction never excited, μ used is the fixed one.
-    assert last[Out.FRICTION_VALID] == 0 and np.all(last[[Out.MU_CONF_FL, Out.MU_CONF_RR]] == 0)
+    assert last[Out.FRICTION_VALID] == 0 and np.all(last[Out.MU_CONF_FL:Out.MU_CONF_RR + 1] == 0)
     assert last[Out.MU_FRONT_USED] == CFG.sideslip.fixed_mu == last[Out.MU_REAR_USED]
 
 
@@ -623,7 +623,7 @@ def test_step_allocates_nothing(cfg):
     _, ref_cond = _traced_peak(lambda: cond._condition(
         state.value, state.t_rx_s, clock[0], est._inp, est.params, est._ec, est._st, est._valid,
         ss.q, ss.est, fr.meas, est.out))
-    # The sideslip step's kernel takes 12 arrays (with its normals buffer): the widest call now.
+    # The sideslip step's kernel takes 14 arrays (with its normals buffer): the widest call now.
     _, ref_ss = _traced_peak(ss.step_q)
     ref_peak = max(ref_cond, ref_ss)
     assert growth < 64
@@ -659,8 +659,9 @@ def _run_skipping(cfg, frames, skip_prob, seed):
 
 def test_missed_ticks_neither_claim_friction_nor_move_beta(tmp_path):
     """A loop that misses ticks (VM stalls, the emulated guest of the vcan tests) estimates what one
-    that misses none does: no friction claim appears on the dry road, β̂ stays within what a
-    change of the filters' seeds moves it (0.05° rms, 0.3° max on this drive). Before the friction
+    that misses none does: no friction claim appears on the dry road, β̂ stays within twice what
+    a change of the filters' seeds moves it (0.05° rms, 0.3° max on this drive; with 5 % of the
+    ticks missed 0.052° rms, 0.27° max for both seeds, 2026-12-24). Before the friction
     gate asked for a force 2σ above its noise, 5 % missed ticks on ``sine_steer`` at 4 m/s opened
     it on noise: μ ≈ 0.12 claimed on the front axle, β̂ 1.3° off for 0.4 s."""
     from estimator_rt.offline import read_log

@@ -72,6 +72,7 @@ def test_systematic_matches_twin_and_counts():
         counts = np.bincount(idx, minlength=20)
         assert np.all(np.abs(counts - 50 * w) < 1.0 + 1e-9)  # systematic: within one copy
     assert effective_sample_size(np.full(10, 0.1)) == pytest.approx(10.0)
+    assert effective_sample_size(np.array([0.5, 0.25, 0.25, 0.0])) == pytest.approx(1 / 0.375)  # 1/Σw²
 
 
 # ------------------------------------------------------------------ sideslip PF
@@ -242,7 +243,7 @@ def test_friction_excitation_and_fixed_posterior_match_twin():
         e = naive.friction_excitation(z, k, fz, PV, cfg.mu_min, cfg.mu_max, cfg.force_noise_n,
                                       cfg.slip_uncertainty)
         assert est[0, fpf.EF_EXCITATION] == pytest.approx(e, rel=1e-12)
-        if est[0, fpf.EF_UPDATED]:
+        if est[0, fpf.EF_OPEN]:
             ref = naive.friction_fixed_posterior(pf.mu[0], z, k, fz, PV, cfg.force_noise_n)
             assert est[0, fpf.EF_MU] == pytest.approx(ref, rel=1e-12)
     np.testing.assert_array_equal(pf.mu[0], pf.mu[3])  # the fixed set never moves
@@ -260,7 +261,7 @@ def test_friction_strong_braking_estimates_mu_with_confidence(strategy):
             est = pf.step(np.full(4, z + r.normal(0, 400)), np.full(4, k), np.full(4, fz), np.ones(4), DT)
             mus.append(est[:, fpf.EF_MU].copy())
         assert np.all(np.abs(np.mean(mus[-200:], axis=0) - mu_true) < 0.06), (strategy, mu_true)
-        assert np.all(est[:, fpf.EF_CONF] >= 0.5)  # claimed (report.CONFIDENT)
+        assert np.all(est[:, fpf.EF_CONF] >= 0.5)  # claimed (friction.claim_confidence)
 
 
 def test_friction_gentle_braking_is_not_observable():
@@ -271,7 +272,7 @@ def test_friction_gentle_braking_is_not_observable():
         kappa = -0.012 + r.normal(0, 0.002)  # 0.2 g braking on μ = 1
         z, k, fz = _braking_measurement(1.0, kappa)
         est = pf.step(np.full(4, z + r.normal(0, 400)), np.full(4, k), np.full(4, fz), np.ones(4), DT)
-        assert not np.any(est[:, fpf.EF_UPDATED])
+        assert not np.any(est[:, fpf.EF_OPEN])
     assert np.all(est[:, fpf.EF_CONF] < 0.8 * math.exp(-1.5))  # decayed with τ = 1 s over 2 s
     # The paper's filter would read "low μ" here; ours never moved off its prior.
     assert np.all(est[:, fpf.EF_MU] == pytest.approx(0.65))
@@ -298,7 +299,7 @@ def test_friction_invalid_measurement_holds_and_is_deterministic():
     mu_before = a.est[:, fpf.EF_MU].copy()
     est = a.step(np.full(4, math.nan), np.full(4, k), np.full(4, fz), np.ones(4), DT)
     np.testing.assert_array_equal(est[:, fpf.EF_MU], mu_before)
-    assert not np.any(est[:, fpf.EF_UPDATED])
+    assert not np.any(est[:, fpf.EF_OPEN])
 
 
 def _strong(pf, mu_true, n, r, **kw):
@@ -313,7 +314,7 @@ def test_friction_combined_slip_and_invalid_a_y_close_the_gate():
     for a_y in (1.5, -3.0, math.nan):
         pf = FrictionPF(FrictionConfig(), PV)
         est = _strong(pf, 0.5, 100, r, a_y_m_s2=a_y)
-        assert not np.any(est[:, fpf.EF_UPDATED]) and np.all(est[:, fpf.EF_CONF] == 0.0), a_y
+        assert not np.any(est[:, fpf.EF_OPEN]) and np.all(est[:, fpf.EF_CONF] == 0.0), a_y
         assert np.all(est[:, fpf.EF_STATE] == fpf.STATE_LOWER_BOUND)  # the force still bounds μ
     est = _strong(FrictionPF(FrictionConfig(), PV), 0.5, 100, r, a_y_m_s2=0.8)
     assert np.all(est[:, fpf.EF_STATE] == fpf.STATE_ESTIMATED)
@@ -341,8 +342,7 @@ def test_friction_gate_opens_at_excitation_min_and_stays_open_to_excitation_hold
     for kappa in (between, above, between, between, below, between):
         z, k, fz = _braking_measurement(0.5, kappa)
         est = pf.step(np.full(4, z), np.full(4, k), np.full(4, fz), np.ones(4), DT)
-        assert np.all(est[:, fpf.EF_OPEN] == est[:, fpf.EF_UPDATED])
-        opened.append(bool(est[0, fpf.EF_UPDATED]))
+        opened.append(bool(est[0, fpf.EF_OPEN]))
     # A closed gate never opens between the levels; an open one stays open there only with a
     # hold below excitation_min (hold = excitation_min: no hysteresis, the gate of issue #9).
     assert opened == [False, True, hold < 2.0, hold < 2.0, False, False]
@@ -357,7 +357,7 @@ def test_friction_slip_uncertainty_grows_at_low_speed_as_twin():
         err = max(cfg.slip_uncertainty, cfg.speed_uncertainty_m_s / v)
         e = naive.friction_excitation(z, k, fz, PV, cfg.mu_min, cfg.mu_max, cfg.force_noise_n, err)
         assert est[0, fpf.EF_EXCITATION] == pytest.approx(e, rel=1e-12)
-        assert bool(est[0, fpf.EF_UPDATED]) == (v == 20.0)  # 0.06 − 0.12/1.5 leaves no slip
+        assert bool(est[0, fpf.EF_OPEN]) == (v == 20.0)  # 0.06 − 0.12/1.5 leaves no slip
 
 
 def test_friction_lower_bound_is_the_sample_bound_then_held_and_decayed():
@@ -390,7 +390,7 @@ def test_friction_held_estimate_disproved_by_more_force_than_it_allows():
     for n in range(cfg.collapse_steps):
         assert np.all(est[:, fpf.EF_CONF] > 0.0), n
         est = pf.step(np.full(4, z), np.full(4, k), np.full(4, fz), np.ones(4), DT)
-    assert not np.any(est[:, fpf.EF_UPDATED])
+    assert not np.any(est[:, fpf.EF_OPEN])
     assert np.all(est[:, fpf.EF_CONF] == 0.0) and np.all(est[:, fpf.EF_STATE] == fpf.STATE_LOWER_BOUND)
     assert np.all(est[:, fpf.EF_LOWER] > 0.3)
 
@@ -409,7 +409,7 @@ def test_friction_bound_and_step_up_test_read_the_bound_force_not_the_slip_force
         for _ in range(cfg.collapse_steps):
             est = pf.step(np.full(4, slow), np.full(4, k), np.full(4, fz), np.ones(4), DT,
                           fx_bound_n=np.full(4, fast))
-        assert not np.any(est[:, fpf.EF_UPDATED])
+        assert not np.any(est[:, fpf.EF_OPEN])
         assert np.all((est[:, fpf.EF_CONF] == 0.0) == disproved), (fast, slow)
         bound = (abs(fast) - cfg.lower_bound_sigma * cfg.force_noise_n) / fz
         if disproved:  # the new sample bound, above the one held from μ = 0.3
@@ -440,7 +440,7 @@ def test_friction_implausible_force_is_distrusted_and_lifts_nothing():
         fx[0] = -(1.5 + n) * ceiling
         est = pf.step(fx, np.full(4, k), np.full(4, fz), np.ones(4), DT)
         assert est[0, fpf.EF_DISTRUST] == hold and est[0, fpf.EF_IMPLAUSIBLE] == 1
-        assert est[0, fpf.EF_LOWER] == 0.0 and est[0, fpf.EF_CONF] == 0.0 and not est[0, fpf.EF_UPDATED]
+        assert est[0, fpf.EF_LOWER] == 0.0 and est[0, fpf.EF_CONF] == 0.0 and not est[0, fpf.EF_OPEN]
         assert est[0, fpf.EF_STATE] == fpf.STATE_NOT_OBSERVABLE
     np.testing.assert_array_equal(est[1:, fpf.EF_IMPLAUSIBLE], 0)  # the other wheels go on
     assert np.all(est[1:, fpf.EF_STATE] == fpf.STATE_ESTIMATED)
@@ -452,7 +452,7 @@ def test_friction_implausible_force_is_distrusted_and_lifts_nothing():
         assert est[0, fpf.EF_LOWER] == 0.0 or est[0, fpf.EF_DISTRUST] == 0.0
         steps += 1
     assert steps == math.ceil(hold / DT - 1e-9)
-    assert est[0, fpf.EF_LOWER] > 0.0 and est[0, fpf.EF_UPDATED] == 1.0
+    assert est[0, fpf.EF_LOWER] > 0.0 and est[0, fpf.EF_OPEN] == 1.0
     # The bound force alone can be the implausible one (it low-passes the torques less).
     est = pf.step(np.full(4, z), np.full(4, k), np.full(4, fz), np.ones(4), DT,
                   fx_bound_n=np.full(4, -2 * ceiling))

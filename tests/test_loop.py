@@ -265,7 +265,12 @@ def test_status_reports_stale_inputs_and_reinitialisations():
         msg = can.Message(arbitration_id=imu.frame_id, data=data, is_extended_id=False)
         frames.append((t_start + (5 + i) * 10_000_000, msg))
     bus = FakeBus(clock, frames)
-    loop, est, _ = make_loop(clock, [bus])
+
+    def corrupt(loop, now_ns):  # NaN particles: each wheel's filter re-initialises at its next step
+        if loop.cycles == 150:
+            loop.estimator.friction.mu[:] = np.nan
+
+    loop, est, _ = make_loop(clock, [bus], housekeeping=corrupt)
     loop.run(max_cycles=300)
     health = [d for _, d in decoded(bus.sent, "EST_Health")]
     mapped = sum(1 << int(s) for s in np.flatnonzero(loop.decoder.mapped))
@@ -273,7 +278,7 @@ def test_status_reports_stale_inputs_and_reinitialisations():
     assert health[0]["StaleInputs"] == mapped  # nothing received before the first tick
     assert health[4]["StaleInputs"] == mapped & ~imu_bits  # at 0.4 s the IMU is live
     assert health[-1]["StaleInputs"] == mapped  # 1.1 s: 60 ms after the last IMU frame
-    assert health[-1]["FilterReinits"] == min(int(reinit_count(est)), 255)
+    assert health[0]["FilterReinits"] == 0 and health[-1]["FilterReinits"] == 4 == reinit_count(est)
     assert all(h["BusFault"] == 0 and h["BusErrors"] == 0 for h in health)
     assert loop.frames_rx == 100 and loop.frames_bad == 0
 
@@ -544,19 +549,22 @@ def failing_loop(clock, bus, fail_at):
     return loop, est
 
 
-def test_an_estimator_exception_is_published_invalid_and_the_loop_goes_on(caplog):
-    clock = FakeClock()
-    bus = FakeBus(clock)
-    loop, est = failing_loop(clock, bus, (3, 4))
+def test_an_estimator_exception_is_published_invalid_and_the_loop_goes_on(braking_drive, caplog):
+    frames, _ref = braking_drive
+    clock = FakeClock(int(round(frames[0].timestamp * 1e9)) - P_NS)
+    bus = FakeBus(clock, [(int(round(m.timestamp * 1e9)), m) for m in frames])
+    loop, est = failing_loop(clock, bus, (100, 101))
     resets_after_warm_up = est.resets
     with caplog.at_level(logging.ERROR, logger="estimator_rt"):
-        loop.run(max_cycles=10)
-    assert loop.cycles == 10 and loop.step_failures == 2
+        loop.run(max_cycles=110)
+    assert loop.cycles == 110 and loop.step_failures == 2
     assert est.resets - resets_after_warm_up == 2
-    assert sum("estimator step failed" in r.getMessage() for r in caplog.records) == 1  # said once
-    side = decoded(bus.sent, "EST_Sideslip")
-    assert len(side) == 10  # a frame every cycle, the failed ones included
-    assert [d["SideslipValid"] for _, d in side][3:5] == [0, 0]
+    assert sum(r.getMessage().startswith("estimator step failed") for r in caplog.records) == 1  # once
+    assert any(r.getMessage() == "sideslip output invalid: the estimator step failed" for r in caplog.records)
+    side = [d["SideslipValid"] for _, d in decoded(bus.sent, "EST_Sideslip")]
+    assert len(side) == 110  # a frame every cycle, the failed ones included
+    assert side[90:100] == [1] * 10 and side[100:102] == [0, 0]  # valid before, invalid when failed
+    assert side[-1] == 1  # and valid again after the reset
 
 
 def test_a_fault_in_the_validity_log_costs_its_lines_not_the_frames(caplog):
@@ -576,3 +584,28 @@ def test_a_fault_in_the_validity_log_costs_its_lines_not_the_frames(caplog):
     assert loop.cycles == 10 and loop.validity_log_failures >= 1
     assert sum("validity log failed" in r.getMessage() for r in caplog.records) == 1
     assert len(decoded(bus.sent, "EST_Sideslip")) == 10
+
+
+def test_summary_reports_counter_skips_early_frames_and_values_out_of_range():
+    """The decoder counted frames after lost ones and frames sooner than ``min_interval_s``, and
+    values outside their DBC range, and nothing reported them (a helper's audit)."""
+    from estimator_rt.io.e2e import seal
+    from estimator_rt.reliability import with_reference_checks
+
+    cfg = with_reference_checks(CFG)
+    clock = FakeClock()
+    imu = DB.get_message_by_name("IMU_Data")
+    frames = []
+    t_ns = clock.t + 5_000_000
+    for counter, gap_ms in ((0, 0), (1, 10), (2, 10), (5, 10), (6, 1), (7, 10)):  # lost 3, 4; 6 early
+        t_ns += gap_ms * 1_000_000
+        data = bytearray(imu.encode({s.name: 0 for s in imu.signals}))
+        seal(data, counter)
+        msg = can.Message(arbitration_id=imu.frame_id, data=bytes(data), is_extended_id=False)
+        frames.append((t_ns, msg))
+    loop, _, _ = make_loop(clock, [FakeBus(clock, frames, record=False)], cfg=cfg, record=False)
+    loop.run(max_cycles=20)
+    assert loop.frames_rx == 6 and loop.frames_bad == 0
+    assert "frames 6 (0 bad, 0 stale), 0 values out of range, 1 counter skips, 1 early, bus" in loop.summary()
+    plain, _, _ = make_loop(FakeClock(), [FakeBus(FakeClock())], record=False)
+    assert "0 values out of range, bus" in plain.summary()  # no E2E checks: no E2E counts

@@ -59,11 +59,21 @@ def test_tick_sees_frames_stamped_at_or_before_it():
         v = dict(values, YawRate=deg_s)
         return can.Message(timestamp=t, arbitration_id=msg.frame_id, data=msg.encode(v), is_extended_id=False)
 
+    import estimator_rt.conditioning as cond
+    from estimator_rt.slots import Slot
+
+    j = cond.STEP_SLOTS.index(Slot.YAW_RATE)
+    seen = []  # the yaw-rate sample each tick read [deg/s]
+
+    def on_step(est, _t):
+        seen.append(round(float(np.degrees(est.conditioning_state[cond.S_STEP_RAW + j])), 9))
+
     frames = [frame(10.0, 1.0), frame(10.004, 2.0), frame(10.0041, 3.0)]
-    res = replay(frames, cfg)
+    res = replay(frames, cfg, on_step=on_step)
     valid = res.outputs[:, Out.INPUT_VALID].astype(int)
     assert res.t_s.tolist() == [10.0, 10.004]
     assert all(v & 1 for v in valid)  # yaw rate slot 0 valid at both ticks
+    assert seen == [1.0, 2.0]  # the frame stamped at the tick is in it, the one 0.1 ms later is not
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".trc", ".log.gz"])

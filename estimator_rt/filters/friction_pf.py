@@ -175,17 +175,16 @@ N_M = 8
 # Estimate ``est`` (4, N_EF).
 EF_MU = 0  #: [-] μ̂_max
 EF_CONF = 1  #: [0..1] confidence
-EF_UPDATED = 2  #: 1 when the wheel was updated this step
+EF_OPEN = 2  #: 1 while the gate is open, i.e. the wheel was updated this step (the gate's hysteresis state)
 EF_EXCITATION = 3  #: [-] E of the gate (0 when the measurement was invalid)
 EF_COLLAPSE = 4  #: consecutive collapsed updates (sampled)
 EF_REINIT = 5  #: number of re-initialisations (sampled collapse; non-finite particles, both strategies)
 EF_STATE = 6  #: availability, ``STATE_*``
 EF_LOWER = 7  #: [-] lower bound μ_lo on μ_max
 EF_CONTRA = 8  #: consecutive steps in which the measurement disproved μ̂
-EF_OPEN = 9  #: 1 while the gate is open (its hysteresis state)
-EF_DISTRUST = 10  #: [s] time left in which the wheel's force is not used (implausible force)
-EF_IMPLAUSIBLE = 11  #: number of times the wheel's force became implausible
-N_EF = 12
+EF_DISTRUST = 9  #: [s] time left in which the wheel's force is not used (implausible force)
+EF_IMPLAUSIBLE = 10  #: number of times the wheel's force became implausible
+N_EF = 11
 
 STATE_NOT_OBSERVABLE = 0.0
 STATE_LOWER_BOUND = 1.0
@@ -400,7 +399,6 @@ def _friction_step(mu, w, tmp, idx, log_l, rng, p, c, meas, dt, est):
         if est[k, EF_CONTRA] >= c[F_COLLAPSE_STEPS]:
             est[k, EF_CONF] = 0.0
         if not excited:
-            est[k, EF_UPDATED] = 0.0
             est[k, EF_CONF] -= est[k, EF_CONF] * min(dt / c[F_DECAY], 1.0)
             held = est[k, EF_LOWER] * (1.0 - min(dt / c[F_LB_DECAY], 1.0))
             if ok and _slips_too_much(z, kappa, fz, slip_err, held, p, c):
@@ -412,7 +410,6 @@ def _friction_step(mu, w, tmp, idx, log_l, rng, p, c, meas, dt, est):
                 _update_fixed(mu, w, k, log_l, best, est)
             else:
                 _update_sampled(mu, w, tmp, idx, k, log_l, best, z, kappa, fz, rng, p, c, est)
-            est[k, EF_UPDATED] = 1.0
             est[k, EF_CONF] += (1.0 - est[k, EF_CONF]) * min(dt / c[F_RISE], 1.0)
             est[k, EF_LOWER] = b
         _availability(est, k, c)

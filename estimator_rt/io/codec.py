@@ -419,6 +419,22 @@ class InputDecoder:
         return int(self.check_counts[:, k.CC_REPEAT].sum())
 
     @property
+    def counter_skips(self) -> int:
+        """Frames accepted whose counter skipped values (frames lost before them), all checked
+        messages."""
+        return int(self.check_counts[:, k.CC_SKIP].sum())
+
+    @property
+    def too_fast(self) -> int:
+        """Frames accepted sooner than their message's ``min_interval_s``, all checked messages."""
+        return int(self.check_counts[:, k.CC_TOO_FAST].sum())
+
+    @property
+    def values_out_of_range(self) -> int:
+        """Signal values outside their DBC range, decoded as NaN (``range_check``), all slots."""
+        return int(self.out_of_range.sum())
+
+    @property
     def accepted(self) -> int:
         return int(self.counters[k.C_ACCEPTED])
 

@@ -19,8 +19,8 @@ from ._codec_kernels import _inputs_valid_groups
 class Status(IntEnum):
     CYCLE_COUNTER = 0     #: [-] cycles since start (sent modulo 2^16)
     MISSED_DEADLINES = 1  #: [-] ticks that overran their deadline since start (sent saturated)
-    CPU_TIME_MAX_S = 2    #: [s] longest cycle compute time over the status period
-    CPU_TIME_P99_S = 3    #: [s] 99th percentile of the cycle compute time over the period
+    CPU_TIME_MAX_S = 2    #: [s] longest cycle compute time over ``loop.stats_window_s``
+    CPU_TIME_P99_S = 3    #: [s] 99th percentile of the cycle compute time over that window
     BUS_HEALTHY = 4       #: 1 when the bus is open and error-free, else 0
     BUS_FAULT = 5         #: io.bus.BusFault code of the newest bus fault while it is held, else 0
     STALE_INPUTS = 6      #: bit s set when mapped input slot s is invalid (``Out.INPUT_VALID``)
@@ -57,7 +57,8 @@ def inputs_valid_groups(input_valid_mask: int, bus_healthy: bool) -> int:
     Parameters
     ----------
     input_valid_mask : int
-        Bit s set when input slot s is present and younger than its timeout.
+        Bit s set when input slot s is valid (``Out.INPUT_VALID``: present, younger than its
+        timeout, and passing the range, step and frozen-sensor checks).
     bus_healthy : bool
         Sets the last bit (bit 7).
 

@@ -27,7 +27,7 @@ index                   unit         meaning
 ``TM_SLOPE``            1/-          TMsimple initial slope per unit load, dF_x/dκ(0) / F_z
 ``TM_SLIDE_RATIO``      -            TMsimple sliding / peak force ratio F_∞ / F_max
 ``TM_DEGRESSION``       1/N          peak-friction load degression, μ(F_z) ∝ (1 + q·(F_z − F_zN))
-``G``                   m/s²         standard gravity
+``GRAVITY``             m/s²         standard gravity
 ``PL_B``, ``PL_C``,     -            lateral magic formula shape B, C, E (sideslip-kalman-thesis
 ``PL_E``                             eq. 48), for the ``peaked`` sideslip tyre
 ``PL_A1``, ``PL_A2``    1/N, -       its peak-friction load terms μ(F_z) = a1·F_z + a2

@@ -187,21 +187,6 @@ def atan(x: float) -> float:
     return _atan(float(x))
 
 
-def sin(x: float) -> float:
-    """sin(x), branch-free Cephes form; for |x| < 1e8 (the reduction's range)."""
-    return _sin(float(x))
-
-
-def exp_nonpositive(x: float) -> float:
-    """exp(x) for x ≤ 0; 0 below ``EXP_UNDERFLOW``."""
-    return _exp_nonpositive(float(x))
-
-
 def atan_f32(x) -> np.float32:
     """atan(x) [rad] in float32, branch-free Cephes ``atanf`` (module docstring)."""
     return _atan_f32(np.float32(x))
-
-
-def sin_f32(x) -> np.float32:
-    """sin(x) in float32, branch-free Cephes ``sinf``; for |x| < 8192 (the reduction's range)."""
-    return _sin_f32(np.float32(x))

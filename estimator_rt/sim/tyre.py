@@ -35,7 +35,7 @@ road, σ_x = κ/(μ^p κ_pk), σ_y = α/(μ^p α_pk), σ = √(σ_x² + σ_y²),
 
 with κ_pk, α_pk the reference curves' peak slips. Small slips keep the pure-slip stiffnesses; at
 large combined slip the resultant lies on the friction ellipse with semi-axes μ·D_x,ref,
-μ·D_y,ref. The filters never see this module (DESIGN.md, ``sim/``).
+μ·D_y,ref. The filters never see this module (docs/DESIGN.md, ``sim/``).
 """
 
 from __future__ import annotations
