@@ -8,7 +8,12 @@ of the cycle. A step the process may not take (no CAP_SYS_NICE or LimitRTPRIO, n
 LimitMEMLOCK, a CPU that does not exist) is one warning and the service runs on without it.
 
 The numba cache directory must be chosen before the kernels are imported: numba fixes a cached
-function's cache location when its ``@njit(cache=True)`` decorator runs.
+function's cache location when its ``@njit(cache=True)`` decorator runs. The service keeps its
+kernels in a folder per state of the package's sources (``by-source/<hash>``): numba invalidates
+a cached kernel when its own file changes, not when a constant or a kernel it takes from another
+file does, so an update that changes one module's layout constants (``friction_pf.EF_*`` read
+by ``axle_bound``) would otherwise run on kernels compiled against the old layout, reading the
+wrong columns without an error.
 """
 
 from __future__ import annotations
@@ -16,9 +21,12 @@ from __future__ import annotations
 import ctypes
 import errno
 import gc
+import hashlib
 import logging
 import os
+import shutil
 import sys
+from pathlib import Path
 
 from .config import RealtimeConfig
 
@@ -38,24 +46,43 @@ def _libc():
     return ctypes.CDLL(None, use_errno=True)
 
 
+def source_digest() -> str:
+    """16 hex digits of a SHA-256 over every source file of the package (path and content)."""
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        digest.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def apply_numba_cache_dir(path: str | None) -> str | None:
-    """Point numba's cache at ``path`` (NUMBA_CACHE_DIR) before any kernel is imported.
+    """Point numba's cache at ``path``/by-source/<source_digest()> (NUMBA_CACHE_DIR) before any
+    kernel is imported; ``path`` None: the environment's NUMBA_CACHE_DIR, if set, takes its place.
+    Folders of other source states in by-source/ are removed (module docstring).
 
     Returns
     -------
     str or None
-        The cache directory in effect (``path``, or NUMBA_CACHE_DIR from the environment).
+        The cache directory in effect; None: numba's default (``__pycache__`` beside the sources).
     """
-    if path is None:
-        return os.environ.get("NUMBA_CACHE_DIR")
+    base = path if path is not None else os.environ.get("NUMBA_CACHE_DIR")
+    if base is None:
+        return None
+    what = "realtime.numba_cache_dir" if path is not None else "NUMBA_CACHE_DIR"
     late = [m for m in _KERNEL_MODULES if m in sys.modules]
     if late:
-        log.warning("realtime.numba_cache_dir=%s comes too late: %s already imported", path, late[0])
+        log.warning("%s=%s comes too late: %s already imported", what, base, late[0])
+    by_source = Path(base) / "by-source"
+    keyed = by_source / source_digest()
     try:
-        os.makedirs(path, exist_ok=True)
+        os.makedirs(keyed, exist_ok=True)
     except OSError as exc:
-        log.warning("realtime.numba_cache_dir=%s: %s; numba picks its own cache", path, exc.strerror or exc)
+        log.warning("%s=%s: %s; numba picks its own cache", what, base, exc.strerror or exc)
         return os.environ.get("NUMBA_CACHE_DIR")
+    for old in by_source.iterdir():
+        if old != keyed:
+            shutil.rmtree(old, ignore_errors=True)
+    path = str(keyed)
     os.environ["NUMBA_CACHE_DIR"] = path
     if "numba" in sys.modules:
         from numba.core import config as numba_config

@@ -372,33 +372,84 @@ def test_the_service_reopens_in_a_thread_of_its_own():
 
 def test_the_service_shuts_a_failed_bus_down_in_a_thread_of_its_own():
     """A failed bus was shut down in the loop thread, so a driver whose port hangs in shutdown
-    held up the loop once per outage. With background_open the loop goes on at once, the reopen
-    does not wait for it, and close() at the end waits for the shutdown."""
+    held up the loop once per outage. With background_open the loop goes on at once; the reopen
+    waits for that shutdown (a driver that shuts down a channel, not an instance, would close the
+    reopened bus otherwise; a reviewing helper's finding), and close() waits for the shutdowns."""
     import threading
 
     release = threading.Event()
-    shut = threading.Event()
+    events = []
 
     class HangingBus(ScriptedBus):
         def shutdown(self):
             assert release.wait(5.0)
-            shut.set()
+            events.append(("shut", self))
+
+    def opener(*_):
+        bus = HangingBus(rx=[can.CanOperationError("down")])
+        events.append(("open", bus))
+        return bus
 
     clock = Clock()
-    link = BusLink(BusConfig(retry_initial_s=0.1, retry_max_s=5.0), opener=lambda *_: HangingBus(
-        rx=[can.CanOperationError("down")]), clock=clock, background_open=True)
+    link = BusLink(BusConfig(retry_initial_s=0.1, retry_max_s=5.0), opener=opener, clock=clock,
+                   background_open=True)
     link.open()
+    first = link.bus
     t0 = time.monotonic()
     assert link.recv(0.004) is None and not link.is_open and link.failures == 1
-    assert time.monotonic() - t0 < 1.0 and not shut.is_set()  # not waited for
+    assert time.monotonic() - t0 < 1.0  # the loop did not wait for the hanging shutdown
     clock.t += int(0.1e9)
+    link.recv(0.004)  # starts the reopen thread, which waits for the shutdown
+    time.sleep(0.2)
     link.recv(0.004)
+    assert not link.is_open and [e for e, _ in events] == ["open"]  # not reopened under it
+    release.set()
     link._opening.join(5.0)
     link.recv(0.004)
-    assert link.is_open and link.reopens == 1 and not shut.is_set()
-    release.set()
+    assert link.is_open and link.reopens == 1
+    assert events[:3] == [("open", first), ("shut", first), ("open", link.bus)]
     link.close()
-    assert shut.is_set()
+    assert events[-1] == ("shut", events[2][1])
+    assert not any(t.name == "bus-close" for t in threading.enumerate())
+
+
+def test_close_waits_for_hanging_shutdowns_once_for_all_of_them(monkeypatch, caplog):
+    """Shutdowns that hang on every outage piled up, and close() gave each its own wait."""
+    import threading
+
+    import estimator_rt.io.bus as busmod
+
+    monkeypatch.setattr(busmod, "CLOSE_WAIT_S", 0.2)
+    release = threading.Event()
+
+    class HangingBus(ScriptedBus):
+        def shutdown(self):
+            release.wait(5.0)
+
+    link = BusLink(BusConfig(), opener=lambda *_: HangingBus(), clock=Clock(), background_open=True)
+    for _ in range(4):
+        link.bus = HangingBus(rx=[can.CanOperationError("down")])
+        link.recv(0.004)
+    assert len(link._closing) == 4
+    assert any("still hangs (3 thread(s))" in r.getMessage() for r in caplog.records)
+    t0 = time.monotonic()
+    with caplog.at_level(logging.WARNING):
+        link.close()
+    assert time.monotonic() - t0 < 0.6
+    assert "a failed bus's shutdown still hangs after 0.2 s; leaving it" in caplog.text
+    release.set()
+
+
+def test_a_driver_error_in_shutdown_is_one_log_line(caplog):
+    class BrokenBus(ScriptedBus):
+        def shutdown(self):
+            raise RuntimeError("driver says no")
+
+    link = BusLink(BusConfig(), opener=lambda *_: BrokenBus(rx=[can.CanOperationError("down")]),
+                   clock=Clock())
+    link.open()
+    assert link.recv(0.004) is None and not link.is_open
+    assert "bus shutdown failed: RuntimeError: driver says no" in caplog.text
 
 
 def test_without_background_open_a_failed_bus_is_shut_down_at_once():

@@ -135,8 +135,32 @@ def test_numba_cache_dir_is_set_before_kernels_are_imported(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == [str(cache), str(cache)]
-    assert list(cache.rglob("*.nbi"))  # the CRC kernel was cached there
+    keyed = cache / "by-source" / realtime.source_digest()
+    assert proc.stdout.split() == [str(keyed), str(keyed)]
+    assert list(keyed.rglob("*.nbi"))  # the CRC kernel was cached there
+
+
+def test_the_service_cache_is_a_folder_per_state_of_the_sources(tmp_path):
+    """numba re-checks only a kernel's own file: after an update that changed a layout constant
+    in another module, a shared cache ran kernels compiled against the old layout (a reviewing
+    helper's finding). Each source state gets its own folder, older ones are removed, and the
+    environment's NUMBA_CACHE_DIR (the systemd unit's) is keyed the same way. (In a process of its
+    own: the call points this process's numba at the folder.)"""
+    stale = tmp_path / "by-source" / "0123456789abcdef"
+    stale.mkdir(parents=True)
+    code = ("import os; from estimator_rt import realtime; "
+            f"print(realtime.apply_numba_cache_dir({str(tmp_path)!r})); "
+            f"os.environ['NUMBA_CACHE_DIR'] = {str(tmp_path / 'env')!r}; "
+            "print(realtime.apply_numba_cache_dir(None)); del os.environ['NUMBA_CACHE_DIR']; "
+            "print(realtime.apply_numba_cache_dir(None))")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    key = realtime.source_digest()
+    want = [str(tmp_path / "by-source" / key), str(tmp_path / "env" / "by-source" / key), "None"]
+    assert proc.stdout.split() == want
+    assert not stale.exists() and (tmp_path / "by-source" / key).is_dir()
 
 
 # ------------------------------------------------------------------ end to end on virtual

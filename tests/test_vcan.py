@@ -408,10 +408,11 @@ def _check_bus(out: Path, drive: Path, offline: dict, summary: dict, period_s: f
     assert all(h["BusErrors"] == 0 and h["BusFault"] == 0 for h in health), "bus errors or faults"
     input_ids = {m.arbitration_id for m in played}
     on_inputs = sum(not m.is_extended_id and m.arbitration_id in input_ids for m in injected)
-    stopped = re.search(r"stopped: .*frames (\d+) \((\d+) bad, (\d+) stale\), bus \w+, (\d+) bus errors, "
-                        r"(\d+) unsent", (out / "run.stderr").read_text())
+    stopped = re.search(r"stopped: .*frames (\d+) \((\d+) bad, (\d+) stale\), (\d+) values out of range, "
+                        r"bus \w+, (\d+) bus errors, (\d+) unsent", (out / "run.stderr").read_text())
     assert stopped is not None, "no 'stopped:' summary in the service's log"
-    want = [len(played) + on_inputs, on_inputs, 0, 0, 0]  # frames, bad, stale, bus errors, unsent
+    # frames, bad, stale, values out of range, bus errors, unsent
+    want = [len(played) + on_inputs, on_inputs, 0, 0, 0, 0]
     assert [int(g) for g in stopped.groups()] == want, stopped.group(0)
 
     # β̂ against the offline run, on the log's clock as the bus shows it: an estimate sent t after

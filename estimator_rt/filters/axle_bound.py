@@ -207,7 +207,7 @@ def _axle_bound_step(ac, fc, p, ss_q, meas, fr_est, dt, ab, bound):
     """One step of both axles' bounds: ``bound`` (2,) [-] from this step's lateral forces
     (``_axle_lateral_step``, in ``ab``), the road-wheel angles of the sideslip input ``q``, the
     friction measurements ``meas`` (4, N_M), the friction filter's tuning ``fc`` (its slip test)
-    and this step's estimate ``fr_est`` (4, N_EF; its gate state), and the state ``ab`` (N_AB,);
+    and this step's estimate ``fr_est`` (4, N_EF; its gate state ``EF_OPEN``), and the state ``ab`` (N_AB,);
     step length ``dt`` [s]."""
     decay = 1.0 - min(dt / ac[AC_DECAY], 1.0)
     # A distrusted wheel force (friction_pf, implausible) is also in M_x, and so in both axles' F_y.

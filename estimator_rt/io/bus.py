@@ -11,7 +11,10 @@ failed send (other than a full transmit queue) closes the bus, counts the error 
 own (``background_open``), so that an interface that blocks while it opens (python-can's slcan
 sleeps 2 s) holds up neither the loop nor its watchdog pings; ``recv`` takes the bus over once
 that thread is done. For the same reason it shuts a failed bus down in a thread too (a driver
-whose port hangs can block there as well); ``close`` at the end waits for those threads.
+whose port hangs can block there as well). A reopen waits for that shutdown first (up to
+``CLOSE_WAIT_S``): some drivers shut down a channel, not an instance (PCAN uninitialises its
+channel handle, slcan writes ``C`` to the serial port), so a late shutdown would close the
+reopened bus. ``close`` at the end waits for those threads, ``CLOSE_WAIT_S`` for all of them.
 While it is closed nothing is sent. SocketCAN error frames (python-can delivers them unless
 ``ignore_rx_error_frames``) are counted; bus-off is reported but not reopened for, because the
 kernel restarts the controller itself (``ip link set can0 type can restart-ms 100``).
@@ -31,6 +34,7 @@ from __future__ import annotations
 import errno
 import logging
 import threading
+import time
 from collections.abc import Callable, Sequence
 from enum import IntEnum
 
@@ -61,8 +65,9 @@ _ABSENT_ERRNOS = frozenset({errno.ENODEV, errno.ENXIO, errno.ENOENT, errno.ENETD
 _ABSENT_EXCEPTIONS = (can.CanInitializationError, can.CanOperationError)
 #: Error frames read in one ``recv`` before it gives the loop back its tick (an error storm).
 ERROR_FRAMES_PER_RECV = 1000
-#: [s] How long ``close`` waits for a reopen in flight, to shut down what it brings, and for
-#: the shutdowns of failed buses still running.
+#: [s] How long ``close`` waits for a reopen in flight, to shut down what it brings, and then
+#: for the shutdowns of failed buses still running (all of them together); and how long a
+#: reopen waits for those shutdowns before it opens anyway.
 CLOSE_WAIT_S = 3.0
 
 
@@ -116,6 +121,16 @@ def _shut_down(bus: can.BusABC) -> None:
         bus.shutdown()
     except _BUS_EXCEPTIONS as exc:
         log.debug("bus shutdown: %s", exc)
+    except Exception as exc:  # a driver's own error: the bus is gone either way, say so in one line
+        log.warning("bus shutdown failed: %s: %s", type(exc).__name__, exc)
+
+
+def _join_all(threads: Sequence[threading.Thread], timeout_s: float) -> bool:
+    """Wait for ``threads`` within one ``timeout_s`` for all of them; True if all are done."""
+    deadline = time.monotonic() + timeout_s
+    for thread in threads:
+        thread.join(max(deadline - time.monotonic(), 0.0))
+    return not any(t.is_alive() for t in threads)
 
 
 def frames_needing_fd(cfg: Config, dbcs, output_frames) -> list[str]:
@@ -265,8 +280,9 @@ class BusLink:
         if bus is not None:
             _shut_down(bus)
         closing, self._closing = self._closing, []
-        for thread in closing:
-            thread.join(CLOSE_WAIT_S)
+        if not _join_all(closing, CLOSE_WAIT_S):
+            log.warning("bus %s:%s: a failed bus's shutdown still hangs after %.1f s; leaving it",
+                        self.cfg.interface, self.cfg.channel, CLOSE_WAIT_S)
 
     def _discard(self, bus: can.BusABC) -> None:
         """Shut down a bus that failed: in a thread of its own with ``background_open``."""
@@ -274,6 +290,9 @@ class BusLink:
             _shut_down(bus)
             return
         self._closing = [t for t in self._closing if t.is_alive()]
+        if self._closing:
+            log.warning("bus %s:%s: the shutdown after the previous failure still hangs (%d thread(s))",
+                        self.cfg.interface, self.cfg.channel, len(self._closing))
         thread = threading.Thread(target=_shut_down, args=(bus,), name="bus-close", daemon=True)
         thread.start()
         self._closing.append(thread)
@@ -307,7 +326,10 @@ class BusLink:
         self.failures += 1
         self._down_since_ns = self._clock.now_ns()
 
-    def _open_in_background(self) -> None:
+    def _open_in_background(self, closing: tuple[threading.Thread, ...]) -> None:
+        if not _join_all(closing, CLOSE_WAIT_S):
+            log.warning("bus %s:%s: reopening while the failed bus's shutdown still hangs",
+                        self.cfg.interface, self.cfg.channel)
         try:
             self._opened = (self._opener(self.cfg, self._filters), None)
         except Exception as exc:  # whatever it is, the loop thread reports it
@@ -318,7 +340,7 @@ class BusLink:
             if self._opening is None:
                 self._opened = None
                 self._opening = threading.Thread(target=self._open_in_background, name="bus-reopen",
-                                                 daemon=True)
+                                                 args=(tuple(self._closing),), daemon=True)
                 self._opening.start()
                 return
             if self._opening.is_alive():
