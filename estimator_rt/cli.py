@@ -313,7 +313,7 @@ CONFIG_HELP = "config file (default: $ESTIMATOR_RT_CONFIG, else config/default.y
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .sim.manoeuvres import MANOEUVRES
+    from .manoeuvre_names import MANOEUVRE_NAMES as MANOEUVRES
 
     p = argparse.ArgumentParser(prog="estimator-rt", description=__doc__.splitlines()[0])
     p.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG")

@@ -835,3 +835,22 @@ def test_every_manoeuvre_simulates_finite(name, tmp_path):
     assert all(np.all(np.isfinite(v)) for v in truth.values())
     assert res.frames > 0 and res.duration_s > 3.0
     assert np.max(np.abs(truth["beta_rad"])) < math.radians(10.0)
+
+
+def test_the_command_line_names_the_manoeuvres_without_importing_the_simulator():
+    """The CLI's help lists the manoeuvres from ``manoeuvre_names``; importing the simulator for it
+    decorated numba kernels before the service chose its cache folder ("comes too late" on every
+    start with NUMBA_CACHE_DIR set, a reviewing helper's run)."""
+    import subprocess
+    import sys
+
+    from estimator_rt.manoeuvre_names import MANOEUVRE_NAMES
+    from estimator_rt.sim.manoeuvres import MANOEUVRES
+
+    assert MANOEUVRE_NAMES == tuple(MANOEUVRES)
+    code = ("import sys; from estimator_rt import cli, realtime; cli.build_parser(); "
+            "print([m for m in sys.modules if m.startswith('estimator_rt.sim') "
+            "or m in realtime._KERNEL_MODULES])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
