@@ -182,10 +182,12 @@ def test_replay_onto_socketcan_vcan0(vcan, drive, tmp_path):
 
 
 #: Loop period [s] of the service and of the offline reference in the qemu guest. Under TCG one cycle
-#: costs p99 7-21 ms of thread CPU with the player and candump beside it (2026-12-12, 4 ms: 380 of
-#: 2693 deadlines missed), so the guest ticks at 10 ms; on a host with its own vcan it is
-#: ``loop.period_s`` of config/default.yaml (4 ms).
-GUEST_PERIOD_S = 0.010
+#: costs p99 7-30 ms of thread CPU with the player and candump beside it (2026-12-12, 4 ms: 380 of
+#: 2693 deadlines missed; 2026-12-24, 10 ms: 50-86 of ~1100 missed, and where the cycle stayed over
+#: its period the socket backlog grew until the inputs read were seconds old and timed out), so
+#: the guest ticks at 20 ms (two runs of both tests: 0-1 missed, β̂ rms 0.019-0.043°, max
+#: 0.06-0.21°); on a host with its own vcan it is ``loop.period_s`` of config/default.yaml (4 ms).
+GUEST_PERIOD_S = 0.020
 #: Seconds the service may take from start to its first EST_Sideslip. In the guest it is 35-100 s
 #: of Python imports and numba cache loads (more while the host is busy: once over 120 s with three
 #: other test runs on the host); a compile under emulation (cache missed) takes minutes, and
@@ -445,7 +447,7 @@ def _check_bus(out: Path, drive: Path, offline: dict, summary: dict, period_s: f
 def _judge_beta(res: dict) -> None:
     """β̂ within ``BETA_RMS_DEG`` / ``BETA_MAX_DEG`` of offline, in the guest as on a host's vcan.
 
-    In the guest the service misses ticks (thread CPU p99 10-60 ms per 10 ms cycle under TCG on
+    In the guest the service misses ticks (thread CPU p99 10-60 ms per cycle under TCG on
     this shared 2-core VM) and drains frames late. It holds the bounds since the loop assigns frames
     to ticks by their receive stamps and the friction filter's gate needs a force 2σ above its
     noise: before, a late drain or a missed tick could open the gate on noise at 4 m/s, the filter
@@ -473,7 +475,7 @@ def test_service_on_vcan0_with_canplayer(vcan, drive, e2e_config, e2e_env, offli
     What differs from the issue's wording, and why (guest runs of 2026-12-12 on this 2-core VM
     shared with other sessions, TCG emulation):
 
-    - period ``GUEST_PERIOD_S`` = 10 ms in the guest, not 4 ms: one cycle costs p99 7-50 ms of
+    - period ``GUEST_PERIOD_S`` = 20 ms in the guest, not 4 ms: one cycle costs p99 7-50 ms of
       thread CPU there (1.2 ms for estimator step + decode alone, the rest python-can, clocks and
       the host's load). The offline reference ticks at the same period, and the bus checks (ticks
       plus missed vs elapsed time, status counter vs frames) use it; their tolerances are unchanged.
