@@ -307,6 +307,7 @@ def test_soak_short(braking_frames):
     _check_soak(_soak(braking_frames, 8.0))
 
 
+@pytest.mark.slow
 @pytest.mark.soak
 def test_soak_five_minutes(braking_frames):
     _check_soak(_soak(braking_frames, 300.0))
