@@ -46,9 +46,10 @@ def _libc():
     return ctypes.CDLL(None, use_errno=True)
 
 
-def source_digest() -> str:
-    """16 hex digits of a SHA-256 over every source file of the package (path and content)."""
-    root = Path(__file__).resolve().parent
+def source_digest(package: Path | None = None) -> str:
+    """16 hex digits of a SHA-256 over every source file (path and content) of ``package``, a
+    directory; None: this package."""
+    root = package if package is not None else Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
         digest.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
