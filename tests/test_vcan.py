@@ -185,7 +185,7 @@ def test_replay_onto_socketcan_vcan0(vcan, drive, tmp_path):
 #: costs p99 7-30 ms of thread CPU with the player and candump beside it (2026-12-12, 4 ms: 380 of
 #: 2693 deadlines missed; 2026-12-24, 10 ms: 50-86 of ~1100 missed, and where the cycle stayed over
 #: its period the socket backlog grew until the inputs read were seconds old and timed out), so
-#: the guest ticks at 20 ms (two runs of both tests: 0-1 missed, β̂ rms 0.019-0.043°, max
+#: the guest ticks at 20 ms (three runs of both tests: 0-1 missed, β̂ rms 0.019-0.050°, max
 #: 0.06-0.21°); on a host with its own vcan it is ``loop.period_s`` of config/default.yaml (4 ms).
 GUEST_PERIOD_S = 0.020
 #: Seconds the service may take from start to its first EST_Sideslip. In the guest it is 35-100 s
