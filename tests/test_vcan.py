@@ -34,6 +34,27 @@ def _fake_module(path: Path, name: str, depends: str) -> None:
     path.write_bytes(b"\x7fELF junk\0" + modinfo.encode())
 
 
+def test_a_guest_boot_that_prints_nothing_counts_as_hung(tmp_path):
+    """``run_in_guest`` kills a boot without a console line in ``BOOT_WAIT_S`` and boots once more
+    (a CI dry run's guest once printed nothing in 180 s; the same test passed right after)."""
+    from tools.vcan import guest
+
+    class Qemu:
+        def __init__(self, rc=None):
+            self.rc = rc
+
+        def poll(self):
+            return self.rc
+
+    console = tmp_path / "console.log"
+    assert not guest._booted(Qemu(), console, 0.3)
+    console.write_text(f"{guest.MARK} up 3.31\n")
+    assert guest._booted(Qemu(), console, 0.3)
+    console.unlink()
+    assert guest._booted(Qemu(rc=1), console, 0.3)  # qemu exited: run_in_guest reports why
+    assert guest.BOOT_TRIES == 2 and guest.BOOT_WAIT_S < 180
+
+
 def test_module_order_puts_dependencies_first(tmp_path):
     root = tmp_path / "kernel"
     _fake_module(root / "drivers/net/can/vcan.ko", "vcan", "can-dev")

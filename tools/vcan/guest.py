@@ -125,6 +125,25 @@ def numba_env(cache: Path | None = None) -> dict[str, str]:
     return {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(cache / "numba")}
 
 
+#: [s] How long a boot may take to print its first console line (3-5 s under TCG here, up to
+#: ~20 s with the host busy) before it counts as hung; and how many boots are tried. Once in a
+#: CI dry run (2026-12-24) a guest printed nothing in 180 s, and the same test passed right after
+#: with a 3.3 s boot.
+BOOT_WAIT_S = 60.0
+BOOT_TRIES = 2
+
+
+def _booted(proc: subprocess.Popen, console: Path, wait_s: float) -> bool:
+    """Whether the guest printed its first ``MARK`` line within ``wait_s`` (or qemu exited, which
+    the caller reports)."""
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        if proc.poll() is not None or MARK in _read(console):
+            return True
+        time.sleep(0.2)
+    return False
+
+
 def run_in_guest(command: str | Sequence[str], results_dir: str | Path, timeout_s: float = 300.0, *,
                  env: Mapping[str, str] | None = None, cwd: str | Path | None = None,
                  memory_mb: int = 1536, cpus: int = 2, cache: Path | None = None) -> GuestResult:
@@ -138,7 +157,8 @@ def run_in_guest(command: str | Sequence[str], results_dir: str | Path, timeout_
         Writable host folder shared into the guest at the same path (created if missing). Its path
         must be absolute-able without whitespace (it travels on the kernel command line).
     timeout_s : float
-        Host wall-clock limit for boot plus command; the guest is killed after it.
+        Host wall-clock limit for boot plus command; the guest is killed after it. A boot that
+        prints nothing in ``BOOT_WAIT_S`` is killed and tried once more within the same limit.
     env : mapping, optional
         Variables set for the command on top of the host's environment and ``numba_env``.
     cwd : path, optional
@@ -188,10 +208,16 @@ def run_in_guest(command: str | Sequence[str], results_dir: str | Path, timeout_
         "-virtfs", f"local,path={results},mount_tag=results,{share}",
     ]
     t0 = time.monotonic()
-    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    for boots_left in range(BOOT_TRIES - 1, -1, -1):
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT)
+        if boots_left == 0 or _booted(proc, control / "console.log", min(BOOT_WAIT_S, timeout_s)):
+            break
+        proc.kill()  # no console line at all: the emulated boot hung; the command never started
+        proc.communicate()
     timed_out = False
     try:
-        qemu_out, _ = proc.communicate(timeout=timeout_s)
+        qemu_out, _ = proc.communicate(timeout=max(timeout_s - (time.monotonic() - t0), 1.0))
     except subprocess.TimeoutExpired:
         proc.kill()
         qemu_out, _ = proc.communicate()
