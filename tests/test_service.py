@@ -125,16 +125,22 @@ def test_realtime_steps_that_are_refused_are_warnings(monkeypatch, caplog):
     realtime.set_timer_slack(50_000)
 
 
+def _python_without_numba_cache_dir(code: str) -> subprocess.CompletedProcess:
+    """``python -c code`` in the checkout, NUMBA_CACHE_DIR unset; asserts it exits 0."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
 def test_numba_cache_dir_is_set_before_kernels_are_imported(tmp_path):
     cache = tmp_path / "numba-cache"
     code = ("import sys; from estimator_rt import realtime; "
             f"print(realtime.apply_numba_cache_dir({str(cache)!r})); "
             "import estimator_rt.io.e2e as e; e.crc8_sae_j1850(b'123456789'); "
             "import numba.core.config as c; print(c.CACHE_DIR)")
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 0, proc.stderr
+    proc = _python_without_numba_cache_dir(code)
     keyed = cache / "by-source" / realtime.source_digest()
     assert proc.stdout.split() == [str(keyed), str(keyed)]
     assert list(keyed.rglob("*.nbi"))  # the CRC kernel was cached there
@@ -153,10 +159,7 @@ def test_the_service_cache_is_a_folder_per_state_of_the_sources(tmp_path):
             f"os.environ['NUMBA_CACHE_DIR'] = {str(tmp_path / 'env')!r}; "
             "print(realtime.apply_numba_cache_dir(None)); del os.environ['NUMBA_CACHE_DIR']; "
             "print(realtime.apply_numba_cache_dir(None))")
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 0, proc.stderr
+    proc = _python_without_numba_cache_dir(code)
     key = realtime.source_digest()
     want = [str(tmp_path / "by-source" / key), str(tmp_path / "env" / "by-source" / key), "None"]
     assert proc.stdout.split() == want
