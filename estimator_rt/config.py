@@ -663,6 +663,8 @@ def load_config(path: str | Path) -> Config:
     cfg = _build(Config, raw, file, "", file.parent)
     cfg = dataclasses.replace(cfg, vehicle=vehicle, source=file)
     cache = cfg.realtime.numba_cache_dir
+    if cache == "":
+        raise ConfigError(file, "realtime.numba_cache_dir", "must not be empty (null: numba's own cache)")
     if cache is not None:
         # Relative to the config file, as the vehicle and DBC paths: the service's cwd is /.
         cfg = dataclasses.replace(cfg, realtime=dataclasses.replace(

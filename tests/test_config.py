@@ -101,6 +101,8 @@ def test_numba_cache_dir_is_relative_to_the_config_file(tmp_path, monkeypatch):
     assert cfg.realtime.numba_cache_dir == str(sub.resolve() / "cache" / "numba")
     cfg = load_config(write(sub, "realtime: {numba_cache_dir: /var/cache/x}\n"))
     assert cfg.realtime.numba_cache_dir == "/var/cache/x"
+    with pytest.raises(ConfigError, match="realtime.numba_cache_dir: must not be empty"):
+        load_config(write(sub, "realtime: {numba_cache_dir: ''}\n"))  # would be the config's folder
 
 
 def test_cli_bad_config_is_one_line_and_exit_2(tmp_path):
