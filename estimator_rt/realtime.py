@@ -56,6 +56,24 @@ def source_digest(package: Path | None = None) -> str:
     return digest.hexdigest()[:16]
 
 
+def source_cache_dir(base: str | Path, package: Path | None = None) -> Path:
+    """``base``/by-source/<source_digest(package)>, made if missing, the folders of other source
+    states beside it removed (module docstring).
+
+    Raises
+    ------
+    OSError
+        When the folder cannot be made.
+    """
+    by_source = Path(base) / "by-source"
+    keyed = by_source / source_digest(package)
+    os.makedirs(keyed, exist_ok=True)
+    for old in by_source.iterdir():
+        if old != keyed:
+            shutil.rmtree(old, ignore_errors=True)
+    return keyed
+
+
 def apply_numba_cache_dir(path: str | None) -> str | None:
     """Point numba's cache at ``path``/by-source/<source_digest()> (NUMBA_CACHE_DIR) before any
     kernel is imported; ``path`` None: the environment's NUMBA_CACHE_DIR, if set, takes its place.
@@ -73,17 +91,11 @@ def apply_numba_cache_dir(path: str | None) -> str | None:
     late = [m for m in _KERNEL_MODULES if m in sys.modules]
     if late:
         log.warning("%s=%s comes too late: %s already imported", what, base, late[0])
-    by_source = Path(base) / "by-source"
-    keyed = by_source / source_digest()
     try:
-        os.makedirs(keyed, exist_ok=True)
+        path = str(source_cache_dir(base))
     except OSError as exc:
         log.warning("%s=%s: %s; numba picks its own cache", what, base, exc.strerror or exc)
         return os.environ.get("NUMBA_CACHE_DIR")
-    for old in by_source.iterdir():
-        if old != keyed:
-            shutil.rmtree(old, ignore_errors=True)
-    path = str(keyed)
     os.environ["NUMBA_CACHE_DIR"] = path
     if "numba" in sys.modules:
         from numba.core import config as numba_config

@@ -257,20 +257,14 @@ def e2e_env(vcan) -> dict[str, str]:
     tyre model (offline |β̂| up to 13° instead of 1.9° on this drive). A folder per source state
     costs one host compile (~25 s) after each change; older folders are removed.
     """
-    import shutil
-
-    from estimator_rt.realtime import source_digest
+    from estimator_rt.realtime import source_cache_dir
     from tools.vcan.kernel import cache_dir
 
     root = _snapshot_package(cache_dir() / "src")
     env = {"PYTHONPATH": str(root), "PYTHONSAFEPATH": "1"}
     if vcan.mode == "qemu":
-        key = source_digest(root / "estimator_rt")
-        base = Path(vcan.host_env()["NUMBA_CACHE_DIR"]) / "by-source"
-        for old in base.glob("*") if base.is_dir() else ():
-            if old.name != key:
-                shutil.rmtree(old, ignore_errors=True)
-        env["NUMBA_CACHE_DIR"] = str(base / key)
+        base = vcan.host_env()["NUMBA_CACHE_DIR"]
+        env["NUMBA_CACHE_DIR"] = str(source_cache_dir(base, root / "estimator_rt"))
     return env
 
 
